@@ -36,9 +36,10 @@ Student-t tails (``tails="student"``, robust to an odd subject)
     :math:`w \sim \mathrm{Gamma}(\nu/2, \nu/2)`; each subject's likelihood
     :math:`\int \mathcal N(y_i; x_i^\top b, s_i^2 + \tau^2/w)\,p(w)\,dw` is a
     trapezoid rule on :math:`\log w` (:data:`N_MIXTURE` nodes, relative error
-    < 1e-5 out to 40 scale units), and :math:`(b, \log\tau)` are sampled with
-    :func:`bayesmuscle.inference.sampling.sample` (emcee), started from the normal
-    model's posterior. The between-subject sd is then
+    < 2e-6 out to 40 scale units for ``2 < nu <= 30``), and :math:`(b, \log\tau)`
+    are sampled with :func:`bayesmuscle.inference.sampling.sample` (emcee; starts and
+    independence proposals from the Laplace approximation of this posterior, found
+    from the normal model's). The between-subject sd is then
     :math:`\tau\sqrt{\nu/(\nu-2)}` (so ``nu > 2``).
 """
 
@@ -54,10 +55,18 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._random import RNGLike, as_generator
 from ..errors import InputError
-from ..inference.sampling import Diagnostics, SamplerConfig, Summary, sample, summarize
+from ..inference.sampling import (
+    Diagnostics,
+    SamplerConfig,
+    Summary,
+    laplace,
+    sample,
+    summarize,
+)
 
 __all__ = [
     "MIN_SUBJECTS",
+    "NU_MAX",
     "N_MIXTURE",
     "TAILS",
     "ClassicalResult",
@@ -72,7 +81,11 @@ TAILS = ("normal", "student")
 #: prior on tau the posterior is proper from p + 2 subjects, its mean from p + 3.
 MIN_SUBJECTS = 4
 #: Nodes of the scale-mixture rule of the Student-t likelihood.
-N_MIXTURE = 32
+N_MIXTURE = 48
+#: Smallest mixing weight on the grid: the tails are right out to ~100 scale units.
+_W_MIN = 1e-4
+#: Largest Student-t degrees of freedom (beyond it the tails are normal for any cohort).
+NU_MAX = 30.0
 #: Grid points of the exact posterior of tau (coarse pass, refined pass).
 _GRID = (256, 512)
 #: The coarse pass keeps cells whose log density is within this of the maximum.
@@ -462,7 +475,7 @@ def _mixture(nu: float) -> tuple[NDArray, NDArray]:
 
     a = nu / 2.0
     lo, hi = stats.gamma.ppf([1e-12, 1.0 - 1e-12], a, scale=1.0 / a)
-    z = np.linspace(np.log(lo), np.log(hi), N_MIXTURE)
+    z = np.linspace(np.log(min(lo, _W_MIN)), np.log(hi), N_MIXTURE)
     logp = stats.gamma.logpdf(np.exp(z), a, scale=1.0 / a) + z
     logw = logp - logp.max()
     return np.exp(z), logw - np.log(np.exp(logw).sum())
@@ -490,11 +503,15 @@ def _student(y, s, X, nu, b0, tau0, config, gen, label):
         # uniform prior on tau: density of log tau is tau
         return _student_log_lik(theta, y, s, X, w, logw) + theta[:, p]
 
+    # the t posterior can sit far from the normal one (an odd subject): start and
+    # propose from its own Laplace approximation, found from the normal posterior's median
+    approx = laplace(log_prob, np.median(start, axis=0))
+    chol = np.linalg.cholesky(approx.cov)
+
     def initial(g, k):
-        return start[g.integers(start.shape[0], size=k)]
+        return approx.mode + g.standard_normal((k, p + 1)) @ chol.T
 
     names = [f"b{j}" for j in range(p)] + ["log_tau"]
-    approx = (start.mean(axis=0), np.atleast_2d(np.cov(start, rowvar=False)))
     res = sample(
         log_prob,
         initial,
@@ -503,7 +520,7 @@ def _student(y, s, X, nu, b0, tau0, config, gen, label):
         vectorize=True,
         rng=gen,
         label=label,
-        approximation=approx,
+        approximation=(approx.mode, approx.cov),
     )
     flat = res.flat()
     b, tau = flat[:, :p], np.exp(flat[:, p])
@@ -558,7 +575,8 @@ def fit_population(
         Between-subject distribution (module docstring): exact posterior, or a
         Student-t with ``nu`` degrees of freedom sampled with emcee.
     nu : float, default 4
-        Degrees of freedom of the Student-t (``> 2``, so the sd exists).
+        Degrees of freedom of the Student-t (``> 2``, so the sd exists, and at most
+        :data:`NU_MAX`).
     n_draws : int, default 4000
         Draws of the exact posterior (the emcee run keeps its own number).
     config : SamplerConfig, optional
@@ -582,8 +600,8 @@ def fit_population(
         raise ValueError(f"tails must be one of {TAILS}")
     if not (isinstance(n_draws, int | np.integer) and n_draws >= 100):
         raise ValueError("n_draws must be an integer >= 100")
-    if tails == "student" and not (math.isfinite(nu) and nu > 2):
-        raise ValueError("nu must be a finite number > 2")
+    if tails == "student" and not (2 < nu <= NU_MAX):
+        raise ValueError(f"nu must be > 2 and <= {NU_MAX:g} (larger: use normal tails)")
     y, s, names = _check_inputs(estimate, estimate_sd, subjects, source)
     X, cov_names, centres = _design(covariates, y.size, source)
     p = X.shape[1]

@@ -42,7 +42,8 @@ class Quantity(NamedTuple):
         Short symbol for labels and sentences (``"F"``).
     unit : str
         Unit (``"Hz"``); ``""`` for dimensionless.
-    kind : {"condition", "pair"}
+    kind : {"condition", "pair", "state"}
+        ``"state"``: a value of the reference state (``Pi_d``), not an effect.
     null : float
         The value of a pair quantity meaning "no change" (0 for a condition quantity's
         difference).
@@ -51,6 +52,8 @@ class Quantity(NamedTuple):
         ``0 + r_alpha``).
     description : str
         One line for tables and reports.
+    digits : int
+        Decimals when a value is written in words or tables.
     """
 
     name: str
@@ -60,6 +63,7 @@ class Quantity(NamedTuple):
     null: float
     ratio_offset: float
     description: str
+    digits: int = 2
 
     @property
     def change_symbol(self) -> str:
@@ -81,21 +85,23 @@ class Quantity(NamedTuple):
             )
         return f"change = {s} - 1 (relative change of the decay rate); ratio = {s}"
 
-    def format(self, value: float, digits: int = 2) -> str:
-        """``"1.90 Hz"``; dimensionless values without a unit."""
-        return f"{value:.{digits}f} {self.unit}".rstrip()
+    def format(self, value: float, digits: int | None = None) -> str:
+        """``"1.9 Hz"`` (:attr:`digits` decimals by default); no unit when dimensionless."""
+        d = self.digits if digits is None else digits
+        return f"{value:.{d}f} {self.unit}".rstrip()
 
 
 QUANTITIES: dict[str, Quantity] = {
     q.name: q
     for q in (
-        Quantity("F_hz", "F", "Hz", "condition", 0.0, 0.0, "oscillation frequency (tone)"),
-        Quantity("S_n_per_m", "S", "N/m", "condition", 0.0, 0.0, "dynamic stiffness"),
-        Quantity("D", "D", "", "condition", 0.0, 0.0, "logarithmic decrement (elasticity)"),
-        Quantity("R_ms", "R", "ms", "condition", 0.0, 0.0, "stress-relaxation time"),
-        Quantity("C", "C", "", "condition", 0.0, 0.0, "creep (Deborah number)"),
-        Quantity("Pi_T", "Π_T", "", "pair", 0.0, 1.0, "tension complex of the loaded state"),
-        Quantity("r_alpha", "r_α", "", "pair", 1.0, 0.0, "decay-rate ratio loaded/reference"),
+        Quantity("F_hz", "F", "Hz", "condition", 0.0, 0.0, "oscillation frequency (tone)", 1),
+        Quantity("S_n_per_m", "S", "N/m", "condition", 0.0, 0.0, "dynamic stiffness", 0),
+        Quantity("D", "D", "", "condition", 0.0, 0.0, "logarithmic decrement (elasticity)", 2),
+        Quantity("R_ms", "R", "ms", "condition", 0.0, 0.0, "stress-relaxation time", 1),
+        Quantity("C", "C", "", "condition", 0.0, 0.0, "creep (Deborah number)", 2),
+        Quantity("Pi_T", "Π_T", "", "pair", 0.0, 1.0, "tension complex of the loaded state", 2),
+        Quantity("r_alpha", "r_α", "", "pair", 1.0, 0.0, "decay-rate ratio loaded/reference", 2),
+        Quantity("Pi_d", "Π_d", "", "state", 0.0, 0.0, "damping complex of the relaxed state", 3),
     )
 }
 CONDITION_QUANTITIES = tuple(k for k, q in QUANTITIES.items() if q.kind == "condition")

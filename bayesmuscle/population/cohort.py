@@ -71,6 +71,8 @@ GROUP_KEYS = (
     "loaded_state",
     "loaded_pattern",
 )
+#: Plausible BMI [kg/m²]; values outside (e.g. Height and Weight swapped) are not used.
+BMI_RANGE = (10.0, 80.0)
 #: A standardised residual beyond this marks a subject the normal model does not fit.
 OUTLIER_Z = 3.0
 #: A Shapiro-Wilk p-value below this says the normal between-subject model does not fit.
@@ -357,43 +359,81 @@ def _subject_effect(q: str, ref, load) -> tuple[float, float, float, float]:
 # ---------------------------------------------------------------------------
 
 
-def _covariates(info, subjects, names, side) -> tuple[dict[str, np.ndarray], list[str]]:
-    """Regressor columns for the subjects of one row, and notes on those left out."""
-    cols: dict[str, np.ndarray] = {}
-    notes: list[str] = []
+def _covariate_values(sub, name: str, side: str):
+    """``(values or None, reasons)``: one column per subject, and why a value is unusable."""
+    reasons: dict[str, str] = {}
+    if name == "gender":
+        g = sub["gender"].fillna("").astype(str)
+        reasons = {s: "no Gender" for s, v in g.items() if not v}
+        return g, reasons
+    if name == "bmi":
+        b = sub["bmi"].astype(float)
+        for s, v in b.items():
+            if not math.isfinite(v):
+                reasons[s] = "no BMI"
+            elif not BMI_RANGE[0] <= v <= BMI_RANGE[1]:
+                reasons[s] = (
+                    f"BMI {v:g} is implausible (outside {BMI_RANGE[0]:g}-"
+                    f"{BMI_RANGE[1]:g} kg/m²; check its Height and Weight)"
+                )
+        return b, reasons
+    if name == "dominant_side":
+        d = sub["dominant_side"].fillna("").astype(str)
+        if not side_letter(side):
+            return None, {}
+        return (d == side_letter(side)).astype(float), {
+            s: "no Dominant side" for s, v in d.items() if not v
+        }
+    raise InputError(
+        "covariates", f"unknown covariate {name!r}", f"use one of {', '.join(COVARIATES)}"
+    )
+
+
+def _covariates(info, subjects, names, side):
+    """Regressors of one row: ``(subjects kept, columns, notes)``.
+
+    A subject without a usable value of a covariate is left out of the row (named in the
+    notes); a covariate unusable for half of the subjects or more, or the same for all,
+    is left out instead.
+    """
+    subjects = list(subjects)
     if not names:
-        return cols, notes
+        return subjects, {}, []
     if info is None:
-        return cols, ["covariates need the export's subject columns; none used"]
-    sub = info.reindex(list(subjects))
+        return subjects, {}, ["covariates need the export's subject columns; none used"]
+    sub = info.reindex(subjects)
+    values, notes, excluded = {}, [], {}
     for name in names:
-        if name == "gender":
-            g = sub["gender"].fillna("").astype(str)
-            levels = sorted(set(g) - {""})
-            if (g == "").any() or len(levels) < 2:
-                notes.append("gender left out (missing, or one gender only)")
-                continue
-            for lvl in levels[1:]:
-                cols[f"gender[{lvl}]"] = (g == lvl).to_numpy(dtype=float)
-        elif name == "bmi":
-            b = sub["bmi"].to_numpy(dtype=float)
-            if not np.isfinite(b).all() or np.ptp(b) == 0:
-                notes.append("bmi left out (missing or the same for every subject)")
-                continue
-            cols["bmi"] = b
-        elif name == "dominant_side":
-            d = sub["dominant_side"].fillna("").astype(str)
-            measured = side_letter(side)
-            dom = (d == measured).to_numpy(dtype=float)
-            if not measured or (d == "").any() or np.ptp(dom) == 0:
-                notes.append("dominant_side left out (no side, missing, or the same for all)")
-                continue
-            cols["measured_side_dominant"] = dom
-        else:
-            raise InputError(
-                "covariates", f"unknown covariate {name!r}", f"use one of {', '.join(COVARIATES)}"
+        v, reasons = _covariate_values(sub, name, side)
+        if v is None:
+            notes.append(f"{name} left out: the row has no side")
+        elif len(reasons) * 2 >= len(subjects):
+            notes.append(
+                f"{name} left out: unusable for {len(reasons)} of {len(subjects)} subjects"
             )
-    return cols, notes
+        else:
+            values[name] = v
+            for s, why in reasons.items():
+                excluded.setdefault(s, []).append(why)
+    keep = [s for s in subjects if s not in excluded]
+    for s, why in excluded.items():
+        notes.append(f"{s} left out of this covariate model: {'; '.join(why)}")
+    cols: dict[str, np.ndarray] = {}
+    for name, v in values.items():
+        v = v.reindex(keep)
+        if name == "gender":
+            levels = sorted(set(v))
+            if len(levels) < 2:
+                notes.append("gender left out: one gender only")
+            for lvl in levels[1:]:
+                cols[f"gender[{lvl}]"] = (v == lvl).to_numpy(dtype=float)
+            continue
+        arr = v.to_numpy(dtype=float)
+        if np.ptp(arr) == 0:
+            notes.append(f"{name} left out: the same for every subject")
+            continue
+        cols["measured_side_dominant" if name == "dominant_side" else name] = arr
+    return keep, cols, notes
 
 
 # ---------------------------------------------------------------------------
@@ -508,7 +548,10 @@ def population_effects(
         keys = dict(zip(GROUP_KEYS, key, strict=True))
         subjects = rec["subject"]
         eff = np.array(rec["effect"], dtype=float)
-        cols, notes = _covariates(info, subjects, covariates, keys["side"])
+        keep, cols, notes = _covariates(info, subjects, covariates, keys["side"])
+        if len(keep) < len(subjects):
+            eff = eff[[subjects.index(s) for s in keep]]
+            subjects = keep
         if dropped.get((key, q)):
             notes.append(
                 f"{dropped[(key, q)]} later-date pair(s) of subjects already counted "

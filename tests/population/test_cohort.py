@@ -179,6 +179,36 @@ def test_constant_covariate_is_left_out_with_a_note():
         population_effects(cond, reference="Prone", loaded="Sit.", covariates=("age",), info=info)
 
 
+def test_implausible_or_missing_covariates():
+    cond, info = _cohort(n=10)
+    info.loc["S03", "bmi"] = 351.1  # Height and Weight swapped in the export
+    eff = population_effects(
+        cond,
+        reference="Prone",
+        loaded="Sit.",
+        quantities=["F_hz"],
+        covariates=("bmi",),
+        info=info,
+        rng=0,
+    )
+    row = eff.rows[0]
+    assert row.change.n_subjects == 9 and "S03" not in row.change.subjects
+    assert any("S03 left out" in n and "implausible" in n for n in row.notes)
+    info["bmi"] = np.nan
+    info.loc["S01", "bmi"] = 22.0
+    eff = population_effects(
+        cond,
+        reference="Prone",
+        loaded="Sit.",
+        quantities=["F_hz"],
+        covariates=("bmi",),
+        info=info,
+        rng=0,
+    )
+    assert eff.rows[0].change.n_subjects == 10 and eff.rows[0].change.covariates == ()
+    assert any("bmi left out: unusable for 9 of 10" in n for n in eff.rows[0].notes)
+
+
 def test_too_few_subjects_are_skipped():
     cond, _ = _cohort(n=3)
     eff = population_effects(cond, reference="Prone", loaded="Sit.", rng=0)

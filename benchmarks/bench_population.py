@@ -31,10 +31,15 @@ Scenarios (``--scenario``; default all):
 Asymmetry: coverage of each subject's 95 % SI interval of its true SI (the
 noise-free L and R) and of the population SI's interval of the population mean SI.
 
+``--export EXPORT.csv`` instead analyses a real export: the prone -> sitting effect on
+F, S, D (condition posteriors) and on Pi_T and r_alpha (the joint two-state model of
+every pair, MCMC) per level and side, next to the classical paired t analysis.
+
 Usage::
 
     python benchmarks/bench_population.py --cohorts 200
     python benchmarks/bench_population.py --cohorts 40 --scenario normal
+    python benchmarks/bench_population.py --export data/myoton_export_anon.csv --workers 1
 """
 
 from __future__ import annotations
@@ -293,6 +298,67 @@ def report(kind: str, results: list[dict], n_subjects: int, elapsed: float) -> N
             f"{_pct([a['subjects'] for a in asym])}; population SI interval covers the "
             f"population mean SI {_pct([a['population'] for a in asym])}"
         )
+
+
+def real_export(path: str, workers: int, seed: int) -> None:
+    """The prone -> sitting effect on a real export, per level and side."""
+    from bayesmuscle.export import analyze_export
+
+    taps = read_device_export(path)
+    taps = taps[taps["pattern"].str.contains("Prone|Sit\\.", regex=True)]
+    cond = condition_summaries(taps, quantities=list(TRUTH))
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        analysis = analyze_export(
+            taps, pair_by="pattern", reference="Prone", loaded="Sit.", workers=workers, rng=seed
+        )
+    t_pairs = time.perf_counter() - t0
+    eff = population_effects(
+        cond,
+        reference="Prone",
+        loaded="Sit.",
+        pairs=analysis.pairs,
+        quantities=[*TRUTH, "Pi_T", "r_alpha"],
+        rng=seed,
+    )
+    print(f"{len(analysis.pairs)} pairs (joint model) in {t_pairs:.0f} s with {workers} worker(s)")
+    print(
+        "| level | side | quantity | n | mean change [95 % HDI] | ratio [95 % HDI] | "
+        "between-subject sd [95 % HDI] | P(increase) | paired t: mean [95 % CI], p |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+
+    def f(x, d):
+        return f"{x:.{d}f}"
+
+    for r in eff.rows:
+        d = {"F_hz": 2, "S_n_per_m": 0, "D": 3}.get(r.quantity, 3)
+        m, s, ratio, c = (
+            r.change.mean_summary(),
+            r.change.between_sd_summary(),
+            r.ratio_summary(),
+            r.classical,
+        )
+        rt = (
+            "–"
+            if ratio is None
+            else (f"{ratio.mean:.3f} [{ratio.hdi_low:.3f}, {ratio.hdi_high:.3f}]")
+        )
+        print(
+            f"| {r.keys['reference_pattern'].replace('F. TLB Prone ', '')} | "
+            f"{r.keys['side']} | {r.quantity} | {r.change.n_subjects} | "
+            f"{f(m.mean, d)} [{f(m.hdi_low, d)}, {f(m.hdi_high, d)}] | {rt} | "
+            f"{f(s.mean, d)} [{f(s.hdi_low, d)}, {f(s.hdi_high, d)}] | "
+            f"{r.change.p_increase:.3f} | {f(c.mean, d)} [{f(c.ci95_low, d)}, "
+            f"{f(c.ci95_high, d)}], {c.p_value:.1e} |"
+        )
+    for r in eff.rows:
+        if r.notes:
+            print(
+                f"note {r.keys['reference_pattern']} {r.keys['side']} {r.quantity}: "
+                + "; ".join(r.notes)
+            )
 
 
 def main() -> None:

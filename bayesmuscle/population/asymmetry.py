@@ -48,7 +48,7 @@ from .hierarchical import (
     classical_one_sample,
     fit_population,
 )
-from .quantities import CONDITION_QUANTITIES, quantity
+from .quantities import CONDITION_QUANTITIES, posterior_columns, quantity
 
 __all__ = [
     "BAND_PERCENT",
@@ -225,7 +225,7 @@ def asymmetry(
     ----------
     conditions : pandas.DataFrame
         Condition posteriors (``subject``, ``side``, the site columns
-        :data:`SITE_KEYS`, optionally :data:`DATE_COLUMN`, ``{q}_mean``/``{q}_sd``),
+        :data:`SITE_KEYS`, optionally :data:`DATE_COLUMN`, ``{q}_posterior_mean``/``_sd``),
         e.g. :func:`~bayesmuscle.population.cohort.condition_summaries`.
     quantities : sequence of str, optional
         Default: every condition quantity with columns in the table.
@@ -248,9 +248,9 @@ def asymmetry(
             "give e.g. 10",
         )
     if quantities is None:
-        quantities = [q for q in CONDITION_QUANTITIES if f"{q}_mean" in conditions]
+        quantities = [q for q in CONDITION_QUANTITIES if posterior_columns(q)[0] in conditions]
     for q in quantities:
-        if quantity(q).kind != "condition" or f"{q}_sd" not in conditions:
+        if quantity(q).kind != "condition" or posterior_columns(q)[1] not in conditions:
             raise InputError(
                 "asymmetry",
                 f"no per-condition posterior of {q}",
@@ -268,10 +268,10 @@ def asymmetry(
             vals = np.array(
                 [
                     [
-                        r["L"][f"{q}_mean"],
-                        r["L"][f"{q}_sd"],
-                        r["R"][f"{q}_mean"],
-                        r["R"][f"{q}_sd"],
+                        r["L"][posterior_columns(q)[0]],
+                        r["L"][posterior_columns(q)[1]],
+                        r["R"][posterior_columns(q)[0]],
+                        r["R"][posterior_columns(q)[1]],
                     ]
                     for r in rec
                 ],

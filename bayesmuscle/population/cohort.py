@@ -43,7 +43,7 @@ from .hierarchical import (
     classical_one_sample,
     fit_population,
 )
-from .quantities import CONDITION_QUANTITIES, PAIR_QUANTITIES, quantity
+from .quantities import CONDITION_QUANTITIES, PAIR_QUANTITIES, posterior_columns, quantity
 
 __all__ = [
     "COVARIATES",
@@ -141,8 +141,9 @@ def condition_summaries(taps, quantities: Sequence[str] = CONDITION_QUANTITIES):
     Returns
     -------
     pandas.DataFrame
-        The condition keys, :data:`DATE_COLUMN`, ``n_taps`` and ``{q}_mean``,
-        ``{q}_sd`` per quantity.
+        The condition keys, :data:`DATE_COLUMN`, ``n_taps`` and per quantity the taps'
+        ``{q}_mean``, ``{q}_sd`` and the posterior ``{q}_posterior_mean``,
+        ``{q}_posterior_sd`` (the names of the export analysis's conditions table).
     """
     import pandas as pd
 
@@ -163,11 +164,12 @@ def condition_summaries(taps, quantities: Sequence[str] = CONDITION_QUANTITIES):
             x = g[q].to_numpy(dtype=float) if q in g else np.zeros(0)
             x = x[np.isfinite(x)]
             n = x.size
-            row[f"{q}_mean"] = float(x.mean()) if n else math.nan
-            row[f"{q}_sd"] = (
-                float(x.std(ddof=1) / math.sqrt(n) * math.sqrt((n - 1) / (n - 3)))
-                if n >= 4
-                else math.nan
+            mean = float(x.mean()) if n else math.nan
+            sd = float(x.std(ddof=1)) if n >= 2 else math.nan
+            row[f"{q}_mean"], row[f"{q}_sd"] = mean, sd
+            row[f"{q}_posterior_mean"] = mean
+            row[f"{q}_posterior_sd"] = (
+                sd / math.sqrt(n) * math.sqrt((n - 1) / (n - 3)) if n >= 4 else math.nan
             )
         rows.append(row)
     return pd.DataFrame(rows)
@@ -341,14 +343,15 @@ def _pair_quantity_rows(pairs):
 def _subject_effect(q: str, ref, load) -> tuple[float, float, float, float]:
     """``(change, sd, log ratio, sd)`` of a subject (rows of conditions or of a pair)."""
     meta = quantity(q)
+    mean_col, sd_col = posterior_columns(q)
     if meta.kind == "condition":
-        mr, sr = float(ref[f"{q}_mean"]), float(ref[f"{q}_sd"])
-        ml, sl = float(load[f"{q}_mean"]), float(load[f"{q}_sd"])
+        mr, sr = float(ref[mean_col]), float(ref[sd_col])
+        ml, sl = float(load[mean_col]), float(load[sd_col])
         change, sd = ml - mr, math.hypot(sl, sr)
         if mr > 0 and ml > 0:
             return change, sd, math.log(ml / mr), math.hypot(sl / ml, sr / mr)
         return change, sd, math.nan, math.nan
-    m, s = float(load[f"{q}_mean"]), float(load[f"{q}_sd"])
+    m, s = float(load[mean_col]), float(load[sd_col])
     r = meta.ratio_offset + m
     log = (math.log(r), s / r) if r > 0 else (math.nan, math.nan)
     return m - meta.null, s, *log
@@ -475,7 +478,7 @@ def population_effects(
     ----------
     conditions : pandas.DataFrame
         One row per condition with the condition keys, optionally :data:`DATE_COLUMN`,
-        and ``{q}_mean``/``{q}_sd`` of each condition quantity (e.g. from
+        and ``{q}_posterior_mean``/``_sd`` of each condition quantity (e.g. from
         :func:`condition_summaries`).
     reference, loaded : str
         Reference and loaded State names or Pattern texts
@@ -502,13 +505,13 @@ def population_effects(
     PopulationEffects
     """
     if quantities is None:
-        quantities = [q for q in CONDITION_QUANTITIES if f"{q}_mean" in conditions]
+        quantities = [q for q in CONDITION_QUANTITIES if posterior_columns(q)[0] in conditions]
         if pairs is not None:
-            quantities += [q for q in PAIR_QUANTITIES if f"{q}_mean" in pairs]
+            quantities += [q for q in PAIR_QUANTITIES if posterior_columns(q)[0] in pairs]
     for q in quantities:
         meta = quantity(q)
         table = conditions if meta.kind == "condition" else pairs
-        if table is None or f"{q}_mean" not in table or f"{q}_sd" not in table:
+        if table is None or not set(posterior_columns(q)) <= set(table.columns):
             raise InputError(
                 "population",
                 f"no posterior of {q} per {'condition' if meta.kind == 'condition' else 'pair'}",

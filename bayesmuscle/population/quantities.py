@@ -27,6 +27,7 @@ __all__ = [
     "QUANTITIES",
     "Quantity",
     "axis_label",
+    "posterior_columns",
     "quantity",
 ]
 
@@ -114,6 +115,18 @@ def quantity(name: str) -> Quantity:
         return QUANTITIES[name]
     except KeyError:
         raise ValueError(f"unknown quantity {name!r}; known: {', '.join(QUANTITIES)}") from None
+
+
+def posterior_columns(name: str) -> tuple[str, str]:
+    """The table columns holding a quantity's posterior mean and sd.
+
+    Condition quantities: ``{q}_posterior_mean``/``_sd`` of the conditions table
+    (``{q}_mean``/``_sd`` there are the taps' own mean and sd); pair quantities:
+    ``{q}_mean``/``_sd`` of the pairs table.
+    """
+    if quantity(name).kind == "condition":
+        return f"{name}_posterior_mean", f"{name}_posterior_sd"
+    return f"{name}_mean", f"{name}_sd"
 
 
 def axis_label(name: str, what: str = "value") -> str:

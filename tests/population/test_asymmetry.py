@@ -40,8 +40,8 @@ def _sides(n=12, si_true=None, sd=0.1, rng=0):
                     "pattern": "TLB Prone L2",
                     "side": side,
                     "date": "2026-03-01",
-                    "F_hz_mean": v + sd * gen.standard_normal(),
-                    "F_hz_sd": sd,
+                    "F_hz_posterior_mean": v + sd * gen.standard_normal(),
+                    "F_hz_posterior_sd": sd,
                 }
             )
     return pd.DataFrame(rows), si_true
@@ -67,8 +67,8 @@ def test_subjects_and_population():
     res = asymmetry(cond, band_percent=5.0, rng=1)
     (row,) = res.rows
     got = np.array([s.si.mean for s in row.subjects])
-    left = cond[cond.side == "Left"]["F_hz_mean"].to_numpy()
-    right = cond[cond.side == "Right"]["F_hz_mean"].to_numpy()
+    left = cond[cond.side == "Left"]["F_hz_posterior_mean"].to_numpy()
+    right = cond[cond.side == "Right"]["F_hz_posterior_mean"].to_numpy()
     assert np.allclose(got, 200 * (left - right) / (left + right), atol=SI_ATOL)
     for s, true in zip(row.subjects, si_true, strict=True):
         assert s.flag == ("within" if abs(true) < 5 else "outside")

@@ -47,10 +47,10 @@ def _cohort(n=20, change=6.0, tau=2.0, sd=0.05, rng=0, gender_effect=0.0, two_da
                             "state": "Relaxed",
                             "pattern": pattern,
                             "date": date,
-                            "F_hz_mean": value,
-                            "F_hz_sd": sd,
-                            "D_mean": 1.2 - 0.02 * (value - 15),
-                            "D_sd": 0.01,
+                            "F_hz_posterior_mean": value,
+                            "F_hz_posterior_sd": sd,
+                            "D_posterior_mean": 1.2 - 0.02 * (value - 15),
+                            "D_posterior_sd": 0.01,
                         }
                     )
         info.append(
@@ -75,7 +75,7 @@ def test_rows_agree_with_paired_t_test():
     ]
     row = eff.rows[0]
     left = cond[cond["side"] == "Left"].pivot(
-        index="subject", columns="pattern", values="F_hz_mean"
+        index="subject", columns="pattern", values="F_hz_posterior_mean"
     )
     t = stats.ttest_rel(left["TLB Sit. L2"], left["TLB Prone L2"])
     ci = t.confidence_interval()
@@ -272,8 +272,10 @@ def test_bundled_export_summaries_and_subjects():
         & (cond["side"] == "Left")
     ].iloc[0]
     n = one.size
+    assert row["F_hz_posterior_mean"] == pytest.approx(one.mean())
     assert row["F_hz_mean"] == pytest.approx(one.mean())
-    assert row["F_hz_sd"] == pytest.approx(
+    assert row["F_hz_sd"] == pytest.approx(one.std(ddof=1))
+    assert row["F_hz_posterior_sd"] == pytest.approx(
         one.std(ddof=1) / math.sqrt(n) * math.sqrt((n - 1) / (n - 3))
     )
     assert row["date"] == "2026-03-09"

@@ -33,10 +33,10 @@ def _conditions(n=8):
                         "state": "Relaxed",
                         "pattern": pattern,
                         "date": "2026-03-01",
-                        "F_hz_mean": v,
-                        "F_hz_sd": 0.1,
-                        "S_n_per_m_mean": 20 * v,
-                        "S_n_per_m_sd": 2.0,
+                        "F_hz_posterior_mean": v,
+                        "F_hz_posterior_sd": 0.1,
+                        "S_n_per_m_posterior_mean": 20 * v,
+                        "S_n_per_m_posterior_sd": 2.0,
                     }
                 )
     return pd.DataFrame(rows)

@@ -367,12 +367,17 @@ def main() -> None:
     parser.add_argument("--subjects", type=int, default=27, help="subjects per cohort (27)")
     parser.add_argument("--scenario", choices=SCENARIOS, nargs="+", default=list(SCENARIOS))
     parser.add_argument("--seed", type=int, default=0, help="base seed (0)")
+    parser.add_argument("--export", metavar="CSV", help="analyse this real export instead")
+    parser.add_argument("--workers", type=int, default=1, help="processes of --export (1)")
     args = parser.parse_args()
     load = os.getloadavg()
     print(
         f"bench_population  {date.today().isoformat()}  {platform.machine()}  "
         f"nproc {os.cpu_count()}  load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}"
     )
+    if args.export:
+        real_export(args.export, args.workers, args.seed)
+        return
     for kind in args.scenario:
         k = SCENARIOS.index(kind)
         n_subj = 8 if kind == "small" else args.subjects

@@ -215,7 +215,8 @@ def plot_condition_densities(
             s = summarize(arr)
             mean, lo, hi = s.mean, s.hdi_low, s.hdi_high
             kde = stats.gaussian_kde(arr.ravel())
-            x = np.linspace(*np.quantile(arr, [0.0005, 0.9995]), 300)
+            lo_x, hi_x = np.quantile(arr, [0.0005, 0.9995])
+            x = np.linspace(float(lo_x), float(hi_x), 300)
             dens = kde(x)
         ax.plot(x, dens, color=color, lw=1.6, label=f"{label}: {mean:.3g} [{lo:.3g}, {hi:.3g}]")
         inside = (x >= lo) & (x <= hi)

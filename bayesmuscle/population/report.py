@@ -337,7 +337,7 @@ def _site_html(k: int, site: SiteReport) -> str:
             )
         )
         for q, pts in site.history.items():
-            rows = [
+            rows: list[Sequence[str]] = [
                 (
                     _day(p.session),
                     _num(p.mean, q),
@@ -385,7 +385,7 @@ def _site_html(k: int, site: SiteReport) -> str:
         )
     if site.device:
         when = f" ({_day(site.device_session)})" if site.device_session else ""
-        rows = []
+        device_rows: list[Sequence[str]] = []
         for q, v in site.device.items():
             post = (
                 (
@@ -396,7 +396,7 @@ def _site_html(k: int, site: SiteReport) -> str:
                 else "–"
             )
             name = QUANTITIES[q].symbol if q in QUANTITIES else q
-            rows.append(
+            device_rows.append(
                 (
                     f"{name}{_unit(q)}",
                     _num(v.mean, q),
@@ -415,7 +415,7 @@ def _site_html(k: int, site: SiteReport) -> str:
                     "CV %",
                     f"posterior mean [{BAND_LABEL}]",
                 ],
-                rows,
+                device_rows,
             )
         )
     if site.fatigue is not None:

@@ -8,9 +8,16 @@
   whose maximal isometric force is scaled by ``c`` (:func:`simulate_isometric`).
 * :mod:`~bayesmuscle.fatigue.series` -- SERIES.csv / ENDURANCE.csv readers and
   writers and the issue-6 protocol simulators.
+* :mod:`~bayesmuscle.fatigue.prior` -- the priors of the fatigue-curve parameters
+  (:class:`FatiguePrior`) and the sampled space.
+* :mod:`~bayesmuscle.fatigue.probes` -- probes recorded as tap files: MANIFEST.csv,
+  each probe's ``Pi_T`` posterior, the protocol simulator writing tap files.
 * :mod:`~bayesmuscle.fatigue.posterior` -- the emcee posterior of the fatigue-curve
   parameters (:func:`fit_fatigue`), also end to end from tap recordings
-  (:func:`fit_protocol_manifest`).
+  (:func:`fit_protocol_manifest`); re-exports the names of ``prior``, ``probes``
+  and ``plot``.
+* :mod:`~bayesmuscle.fatigue.plot` -- the posterior predictive figure
+  (:func:`plot_fatigue_fit`).
 
 See ``PHYSICS.md`` section 6 and issue 6.
 """

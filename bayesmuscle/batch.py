@@ -899,33 +899,18 @@ class _Store:
         """Add a finished analysis (its taps and posterior) to the store."""
         files = self._usable_files(task, record)
         netcdf = Path(task.out_dir) / record["netcdf"]
-
-        def analyze(relaxed, tensed, **_kwargs):
-            given = {
-                "relaxed": sorted(r.source for r in relaxed),
-                "tensed": sorted(r.source for r in tensed),
-            }
-            if given != {s: sorted(files[s]) for s in STATES}:
-                raise InputError(
-                    f"store {self.db}",
-                    f"it already holds other taps of {task.name} than the manifest lists",
-                    "use another store, or list the same taps",
-                )
-            return _state.load_state_result(netcdf)
-
-        res = self.store.add_session(
+        res = self.store.store_analysis(
             self.db,
             task.subject,
             task.muscle,
             task.session,
+            _state.load_state_result(netcdf),
             side=task.side,
             relaxed=files["relaxed"],
             tensed=files["tensed"],
             model=task.model,
             seed=task.seed,
             tap_duration_s=task.tap_duration_s,
-            config=task.config,
-            analyze=analyze,
         )
         return {"path": str(self.db), "analysis_id": res.analysis_id, "status": res.status}
 

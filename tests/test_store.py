@@ -354,7 +354,7 @@ def test_failure_after_the_rename_removes_the_posterior(db, scans, monkeypatch):
         assert any(n.startswith("analysis_") for n in _files(db))  # renamed already
         raise sqlite3.OperationalError("disk I/O error")
 
-    monkeypatch.setattr(store, "_result", broken)
+    monkeypatch.setattr(store.sessions, "_result", broken)
     with pytest.raises(InputError, match="disk I/O error"):  # no traceback for the user
         _add(db, scans[0])
     assert _dump(db) == dump and _files(db) == []

@@ -118,8 +118,9 @@ def test_v2_store_migrates_to_v3_with_backup(tmp_path, monkeypatch, analysis):
     path = tmp_path / "old.sqlite"
     rel, ten = _taps(tmp_path / "taps")
     with monkeypatch.context() as m:  # the code path of a v2 release: migrations up to v2
-        m.setattr(store, "SCHEMA_VERSION", 2)
-        m.setattr(store, "_TABLES", tuple(t for t in store._TABLES if t != "device_analyses"))
+        m.setattr(store.schema, "SCHEMA_VERSION", 2)
+        no_device = tuple(t for t in store._TABLES if t != "device_analyses")
+        m.setattr(store.connection, "_TABLES", no_device)
         assert store.init_store(path).schema_version == 2
         added = store.add_session(path, SUBJECT, "gastrocnemius", "2026-03-01", side="L",
                                   relaxed=rel, tensed=ten, notes="v2 notes",
@@ -169,7 +170,7 @@ def test_a_new_store_goes_through_every_migration(tmp_path, monkeypatch):
 
 def test_a_v3_store_is_refused_by_v2_code(new_db, monkeypatch):
     before = _dump(new_db)
-    monkeypatch.setattr(store, "SCHEMA_VERSION", 2)
+    monkeypatch.setattr(store.schema, "SCHEMA_VERSION", 2)
     with pytest.raises(InputError, match=r"newer bayesmuscle.*schema v3.*knows schema v2"):
         store.store_info(new_db)
     assert _dump(new_db) == before
@@ -265,7 +266,7 @@ def test_the_same_export_is_not_stored_twice(stored, db_copy, analysis, tmp_path
 
 
 def test_a_failure_leaves_the_store_unchanged(db_copy, new_db, analysis, monkeypatch):
-    real = store._insert_device_analysis
+    real = store.device._insert_device_analysis
     calls = []
 
     def third_fails(*args, **kwargs):
@@ -276,7 +277,7 @@ def test_a_failure_leaves_the_store_unchanged(db_copy, new_db, analysis, monkeyp
         return real(*args, **kwargs)
 
     before, files = _dump(new_db), _files(new_db)
-    monkeypatch.setattr(store, "_insert_device_analysis", third_fails)
+    monkeypatch.setattr(store.device, "_insert_device_analysis", third_fails)
     with pytest.raises(InputError, match=r"disk I/O error.*nothing was changed"):
         store.store_export(new_db, analysis, source=EXPORT, seed=1)
     assert len(calls) == 3
@@ -292,8 +293,8 @@ def test_a_failure_leaves_the_store_unchanged(db_copy, new_db, analysis, monkeyp
             raise OSError(28, "No space left on device")
         return save(result, path)
 
-    save = store.save_state_result
-    monkeypatch.setattr(store, "save_state_result", save_fails)
+    save = store.connection.save_state_result
+    monkeypatch.setattr(store.connection, "save_state_result", save_fails)
     other = analysis._replace(pairs=analysis.pairs.iloc[:2])
     with pytest.raises(OSError, match="No space"):
         store.store_export(new_db, other, source=EXPORT, seed=7)

@@ -1,0 +1,439 @@
+"""Reading a store back: analyses, posterior draws, histories, and the health check.
+
+Why a module of its own: these are the store's read paths. They open the store
+(migrating it if older) but never write rows: :func:`load_draws` and
+:func:`load_analysis` read an analysis' netCDF, :func:`history` lists a muscle's
+sessions with the latest analysis of each, :func:`check_store` checks the database
+and its posterior files.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping
+from datetime import datetime
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import InputError
+from ..inference.sampling import Summary, load_netcdf
+from ..inference.state import StateResult, load_state_result
+from .connection import _open, posteriors_dir
+from .names import (
+    _check_model,
+    _condition_label,
+    _muscle_id,
+    _name,
+    _one,
+    _side_label,
+    _time_key,
+)
+from .schema import SOURCES, STATES
+
+__all__ = [
+    "History",
+    "HistoryRow",
+    "StoreCheck",
+    "check_store",
+    "history",
+    "load_analysis",
+    "load_draws",
+]
+
+
+def _check_source(source: str | None, *, allow_none: bool = True) -> str | None:
+    if (source is None and allow_none) or source in SOURCES:
+        return source
+    raise InputError(
+        "source", f"{source!r} is not a source", f"give one of {', '.join(map(repr, SOURCES))}"
+    )
+
+
+def _analysis_table(source: str) -> str:
+    return "analyses" if source == "taps" else "device_analyses"
+
+
+def _analysis_name(analysis_id: int, source: str) -> str:
+    return f"{'device-export ' if source != 'taps' else ''}analysis {analysis_id}"
+
+
+def _posterior_file(conn, path: Path, analysis_id: int, source: str = "taps") -> Path:
+    rel = _one(
+        conn,
+        f"SELECT posterior_path FROM {_analysis_table(source)} WHERE id = ?",
+        (int(analysis_id),),
+    )
+    what = _analysis_name(analysis_id, source)
+    if rel is None:
+        raise InputError(what, "is not in the store", "check the id")
+    file = path.parent / rel
+    if not file.is_file():
+        raise InputError(
+            what,
+            f"its posterior file {file} is missing",
+            f"restore the folder {posteriors_dir(path).name} beside the store",
+        )
+    return file
+
+
+def load_draws(
+    db: str | os.PathLike[str], analysis_id: int, name: str, *, source: str = "taps"
+) -> NDArray[np.float64]:
+    """Posterior draws of one scalar quantity of a stored analysis.
+
+    Parameters
+    ----------
+    db : str or path-like
+    analysis_id : int
+    name : str
+        A posterior variable (``Pi_d``, ``Pi_T``, ``Pi_T_decrement``, ``r_alpha``,
+        ``beta_0``, ``f_0`` [Hz], ...).
+    source : {"taps", "device export"}, default "taps"
+        Which table ``analysis_id`` is from (:data:`SOURCES`).
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(chains, draws)``.
+    """
+    source = _check_source(source, allow_none=False)
+    path = Path(db)  # checked by _open
+    with _open(path) as conn:
+        file = _posterior_file(conn, path, analysis_id, source)
+    return _scalar_draws(load_netcdf(file).posterior, name, _analysis_name(analysis_id, source))
+
+
+def _scalar_draws(post, name: str, what: str) -> NDArray[np.float64]:
+    if name not in post:
+        raise InputError(
+            what,
+            f"has no posterior variable {name!r}",
+            f"give one of {', '.join(sorted(post.data_vars))}",
+        )
+    arr = np.asarray(post[name].values, dtype=float)
+    if arr.ndim != 2:
+        raise InputError(
+            what,
+            f"{name!r} is not a scalar quantity",
+            "give a scalar posterior variable such as Pi_T",
+        )
+    return arr
+
+
+def load_analysis(
+    db: str | os.PathLike[str], analysis_id: int, *, source: str = "taps"
+) -> StateResult:
+    """The full :class:`~bayesmuscle.inference.state.StateResult` of a stored analysis.
+
+    Parameters
+    ----------
+    db : str or path-like
+    analysis_id : int
+    source : {"taps", "device export"}, default "taps"
+        Which table ``analysis_id`` is from (:data:`SOURCES`).
+
+    Returns
+    -------
+    StateResult
+        Read from the analysis' netCDF (:func:`~bayesmuscle.inference.state.load_state_result`).
+
+    Raises
+    ------
+    InputError
+        If there is no such analysis or its posterior file is missing.
+    """
+    source = _check_source(source, allow_none=False)
+    path = Path(db)  # checked by _open
+    with _open(path) as conn:
+        file = _posterior_file(conn, path, analysis_id, source)
+    return load_state_result(file)
+
+
+def _summary(d: Mapping[str, Any] | None) -> Summary | None:
+    if d is None:
+        return None
+    lo, hi = d["hdi95"]
+    nan = math.nan
+    return Summary(*(nan if v is None else float(v) for v in (d["mean"], d["sd"], lo, hi)))
+
+
+class HistoryRow(NamedTuple):
+    """One session of a muscle's history.
+
+    Attributes
+    ----------
+    session : str
+        Canonical ISO 8601 timestamp.
+    notes : str
+    n_taps : dict of str to int
+        Stored taps per state; for a device export, the export's taps of the
+        reference (``"relaxed"``) and loaded (``"tensed"``) conditions.
+    analysis_id : int or None
+        The latest analysis of the session (of the requested model), if any: an id
+        of ``analyses`` (source ``"taps"``) or of ``device_analyses``.
+    model : str or None
+    seed : int or None
+    converged : bool or None
+    Pi_d, Pi_T : Summary or None
+        Posterior summaries (dimensionless), 95 % HDI.
+    source : str, default "taps"
+        ``"taps"`` or ``"device export"`` (:data:`SOURCES`).
+    reference, loaded : str or None
+        For a device export: the conditions paired, ``"State / Pattern"``.
+    """
+
+    session: str
+    notes: str
+    n_taps: dict[str, int]
+    analysis_id: int | None
+    model: str | None
+    seed: int | None
+    converged: bool | None
+    Pi_d: Summary | None
+    Pi_T: Summary | None
+    source: str = "taps"
+    reference: str | None = None
+    loaded: str | None = None
+
+    @property
+    def timestamp(self) -> datetime:
+        """The session time as a :class:`datetime.datetime`."""
+        return datetime.fromisoformat(self.session)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly dict (summaries as ``{"mean", "sd", "hdi95"}``)."""
+        return {
+            "session": self.session,
+            "notes": self.notes,
+            "n_taps": dict(self.n_taps),
+            "analysis_id": self.analysis_id,
+            "model": self.model,
+            "seed": self.seed,
+            "converged": self.converged,
+            "Pi_d": self.Pi_d.to_dict() if self.Pi_d else None,
+            "Pi_T": self.Pi_T.to_dict() if self.Pi_T else None,
+            "source": self.source,
+            "reference": self.reference,
+            "loaded": self.loaded,
+        }
+
+
+class History(NamedTuple):
+    """The sessions of one muscle, oldest first."""
+
+    subject: str
+    muscle: str
+    side: str | None
+    rows: tuple[HistoryRow, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON object of ``bayesmuscle db history --json``."""
+        return {
+            "subject": self.subject,
+            "muscle": self.muscle,
+            "side": self.side,
+            "sessions": [r.to_dict() for r in self.rows],
+        }
+
+
+def _latest_analysis(conn, sesid: int, mid: int, model: str | None):
+    sql = (
+        "SELECT id, model, seed, converged, summaries FROM analyses "
+        "WHERE session_id = ? AND muscle_id = ?"
+    )
+    args: tuple = (sesid, mid)
+    if model is not None:
+        sql, args = sql + " AND model = ?", (*args, model)
+    return conn.execute(sql + " ORDER BY id DESC LIMIT 1", args).fetchone()
+
+
+def _latest_device(conn, sesid: int, mid: int, model: str | None, pair: tuple | None = None):
+    """The latest device-export analysis of a session and muscle (of a model and pair)."""
+    sql = (
+        "SELECT id, model, seed, converged, summaries, reference_state, reference_pattern, "
+        "loaded_state, loaded_pattern, n_taps_reference, n_taps_loaded "
+        "FROM device_analyses WHERE session_id = ? AND muscle_id = ?"
+    )
+    args: tuple = (sesid, mid)
+    if model is not None:
+        sql, args = sql + " AND model = ?", (*args, model)
+    if pair is not None:
+        sql += (
+            " AND reference_state = ? AND reference_pattern = ? AND loaded_state = ? "
+            "AND loaded_pattern = ?"
+        )
+        args = (*args, *pair)
+    return conn.execute(sql + " ORDER BY id DESC LIMIT 1", args).fetchone()
+
+
+def _history_row(ts: str, notes: str, n_taps: dict[str, int], a, *device: str) -> HistoryRow:
+    """A session's row from its latest analysis ``a`` (``None``: not analysed).
+
+    ``a`` starts ``(id, model, seed, converged, summaries)``; ``device`` is
+    ``(source, reference, loaded)`` of a device-export row (empty for taps).
+    """
+    if a is None:
+        return HistoryRow(ts, notes, n_taps, None, None, None, None, None, None, *device)
+    s = json.loads(a[4])
+    return HistoryRow(
+        ts,
+        notes,
+        n_taps,
+        int(a[0]),
+        a[1],
+        a[2],
+        bool(a[3]),
+        _summary(s.get("Pi_d")),
+        _summary(s.get("Pi_T")),
+        *device,
+    )
+
+
+def _taps_history(conn, mid: int, model: str | None) -> list[HistoryRow]:
+    sessions = conn.execute(
+        "SELECT DISTINCT s.id, s.timestamp, s.notes FROM sessions s JOIN measurements m "
+        "ON m.session_id = s.id WHERE m.muscle_id = ?",
+        (mid,),
+    ).fetchall()
+    rows = []
+    for sesid, ts, notes in sessions:
+        n_taps = dict.fromkeys(STATES, 0)
+        for state, n in conn.execute(
+            "SELECT state, count(*) FROM measurements WHERE "
+            "session_id = ? AND muscle_id = ? GROUP BY state",
+            (sesid, mid),
+        ):
+            n_taps[state] = n
+        rows.append(_history_row(ts, notes, n_taps, _latest_analysis(conn, sesid, mid, model)))
+    return rows
+
+
+def _device_history(conn, mid: int, model: str | None) -> list[HistoryRow]:
+    sessions = conn.execute(
+        "SELECT DISTINCT s.id, s.timestamp, s.notes FROM sessions s JOIN device_analyses d "
+        "ON d.session_id = s.id WHERE d.muscle_id = ?",
+        (mid,),
+    ).fetchall()
+    rows = []
+    for sesid, ts, notes in sessions:
+        a = _latest_device(conn, sesid, mid, model)
+        any_ = a if a is not None else _latest_device(conn, sesid, mid, None)
+        n_taps = {"relaxed": int(any_[9]), "tensed": int(any_[10]), "probe": 0}
+        ref, load = _condition_label(any_[5], any_[6]), _condition_label(any_[7], any_[8])
+        rows.append(_history_row(ts, notes, n_taps, a, SOURCES[1], ref, load))
+    return rows
+
+
+def history(
+    db: str | os.PathLike[str],
+    subject: str,
+    muscle: str,
+    *,
+    side: str | None = None,
+    model: str | None = None,
+    source: str | None = None,
+) -> History:
+    """``Pi_d`` and ``Pi_T`` of every session of a muscle, oldest first.
+
+    Parameters
+    ----------
+    db : str or path-like
+    subject, muscle : str
+    side : {"L", "R"} or None
+        ``None``: the muscle without a side, or its only side.
+    model : str, optional
+        Use the latest analysis of this model (default: the latest of any model).
+    source : {"taps", "device export"}, optional
+        Only sessions with tap files, or only device-export analyses (default: both).
+
+    Returns
+    -------
+    History
+        One row per session and source (a session with tap files and a device-export
+        analysis of the muscle has two rows, the tap row first), from the latest
+        analysis of that source; sessions with taps but no analysis have ``None``
+        summaries. Give ``source`` for one value per session (for
+        :func:`history_series`).
+    """
+    _check_model(model, allow_none=True)
+    source = _check_source(source)
+    with _open(db) as conn:
+        _, mid, side_ = _muscle_id(conn, _name(subject, "subject"), _name(muscle, "muscle"), side)
+        rows = []
+        if source in (None, SOURCES[0]):
+            rows += _taps_history(conn, mid, model)
+        if source in (None, SOURCES[1]):
+            rows += _device_history(conn, mid, model)
+    rows.sort(key=lambda r: (_time_key(r.session), SOURCES.index(r.source)))
+    return History(subject.strip(), muscle.strip(), _side_label(side_), tuple(rows))
+
+
+class StoreCheck(NamedTuple):
+    """The health of a store (:func:`check_store`).
+
+    Attributes
+    ----------
+    integrity : str
+        ``PRAGMA integrity_check`` (``"ok"`` when sound).
+    foreign_key_errors : int
+        Rows of ``PRAGMA foreign_key_check``.
+    missing_posteriors : tuple of str
+        Posterior files the database refers to (tap and device-export analyses)
+        that do not exist.
+    unreferenced_files : tuple of str
+        Files in the posteriors folder no analysis refers to (left by a crash).
+    """
+
+    integrity: str
+    foreign_key_errors: int
+    missing_posteriors: tuple[str, ...]
+    unreferenced_files: tuple[str, ...]
+
+    @property
+    def ok(self) -> bool:
+        """Whether nothing is wrong."""
+        return (
+            self.integrity == "ok" and not self.foreign_key_errors and not self.missing_posteriors
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly dict."""
+        return {"ok": self.ok, **self._asdict()} | {
+            "missing_posteriors": list(self.missing_posteriors),
+            "unreferenced_files": list(self.unreferenced_files),
+        }
+
+
+def check_store(db: str | os.PathLike[str]) -> StoreCheck:
+    """Check the database (integrity, foreign keys) and its posterior files.
+
+    Parameters
+    ----------
+    db : str or path-like
+
+    Returns
+    -------
+    StoreCheck
+        ``unreferenced_files`` also lists the ``.pending-*`` file of an add that is
+        running in another process.
+    """
+    path = Path(db)  # checked by _open
+    with _open(path) as conn:
+        integrity = "; ".join(r[0] for r in conn.execute("PRAGMA integrity_check"))
+        fk = len(conn.execute("PRAGMA foreign_key_check").fetchall())
+        rel = {
+            r[0]
+            for r in conn.execute(
+                "SELECT posterior_path FROM analyses UNION ALL "
+                "SELECT posterior_path FROM device_analyses"
+            )
+        }
+    missing = tuple(sorted(p for p in rel if not (path.parent / p).is_file()))
+    folder = posteriors_dir(path)
+    files = {f"{folder.name}/{f.name}" for f in folder.iterdir()} if folder.is_dir() else set()
+    return StoreCheck(integrity, fk, missing, tuple(sorted(files - rel)))

@@ -1,0 +1,176 @@
+r"""The batch manifest: one tap file per row, grouped into analyses.
+
+Why a module of its own: ``MANIFEST.csv`` is a file format users write by hand;
+:func:`read_manifest` checks all of it at once (every missing file listed, with
+its line) before anything runs.
+
+A study lists its taps in a manifest, ``MANIFEST.csv``, one tap file per row::
+
+    subject,muscle,side,session,state,file
+    S01,gastrocnemius,L,2024-05-01,relaxed,S01/gm_L/relaxed_01.csv
+    S01,gastrocnemius,L,2024-05-01,tensed,S01/gm_L/tensed_01.csv
+    ...
+
+``file`` is relative to the manifest's folder (or absolute), ``state`` is ``relaxed``
+or ``tensed``, ``side`` may be empty; other columns are ignored; blank lines and
+lines starting with ``#`` are skipped. The rows of one ``(subject, muscle, side,
+session)`` form one *analysis*: the muscle-state posterior of its relaxed with its
+tensed taps (:func:`~bayesmuscle.inference.state.analyze_state`).
+"""
+
+from __future__ import annotations
+
+import csv
+import difflib
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import NamedTuple
+
+from ..errors import InputError
+from ..recording import data_lines, header_error, read_text
+
+__all__ = ["MANIFEST_COLUMNS", "STATES", "ManifestRow", "read_manifest"]
+
+#: Columns a manifest must have (others are ignored).
+MANIFEST_COLUMNS = ("subject", "muscle", "side", "session", "state", "file")
+#: Tap states of a manifest.
+STATES = ("relaxed", "tensed")
+
+
+class ManifestRow(NamedTuple):
+    """One tap of a manifest.
+
+    Attributes
+    ----------
+    line : int
+        1-based line number in the manifest.
+    subject, muscle, side, session : str
+        The analysis the tap belongs to (stripped; ``side`` may be empty).
+    state : str
+        ``"relaxed"`` or ``"tensed"``.
+    file : str
+        The file as written in the manifest.
+    path : pathlib.Path
+        The file resolved against the manifest's folder (absolute).
+    """
+
+    line: int
+    subject: str
+    muscle: str
+    side: str
+    session: str
+    state: str
+    file: str
+    path: Path
+
+
+def _listing(items: Sequence[str], limit: int = 20) -> str:
+    shown = "; ".join(items[:limit])
+    return shown + (f"; and {len(items) - limit} more" if len(items) > limit else "")
+
+
+def read_manifest(path: str | os.PathLike[str]) -> tuple[ManifestRow, ...]:
+    """Read and validate a batch manifest (module docstring for the format).
+
+    Parameters
+    ----------
+    path : str or path-like
+        ``MANIFEST.csv`` with the columns :data:`MANIFEST_COLUMNS` (any order, case
+        insensitive, extra columns ignored).
+
+    Returns
+    -------
+    tuple of ManifestRow
+        In file order.
+
+    Raises
+    ------
+    InputError
+        For a missing, empty or binary file, missing columns (with suggestions for
+        misspelt ones), a manifest without rows, a row with the wrong number of
+        cells or an empty subject, muscle, session, state or file, an unknown state,
+        a file listed twice, and tap files that do not exist (all of them listed,
+        with their lines).
+    """
+    where = str(path)
+    text = read_text(path, "a batch manifest")
+    lines = data_lines(text)
+    if not lines:
+        raise InputError(
+            where,
+            "the file has no header or rows",
+            f"give a CSV with the header {','.join(MANIFEST_COLUMNS)}",
+        )
+    header = [h.strip().lower() for h in next(csv.reader([lines[0][1]]))]
+    if any(c not in header for c in MANIFEST_COLUMNS):
+        raise header_error(where, header, MANIFEST_COLUMNS)
+    col = {name: header.index(name) for name in MANIFEST_COLUMNS}
+    if len(lines) == 1:
+        raise InputError(
+            where,
+            "the manifest lists no taps (header only)",
+            "add one row per tap file: " + ",".join(MANIFEST_COLUMNS),
+        )
+    base = Path(path).resolve().parent
+    rows: list[ManifestRow] = []
+    bad_states: list[str] = []
+    for lineno, line in lines[1:]:
+        cells = next(csv.reader([line]))
+        if len(cells) != len(header):
+            raise InputError(
+                f"{where} line {lineno}",
+                f"expected {len(header)} comma-separated cells, found {len(cells)}",
+                "give one value per column (quote values that contain commas)",
+            )
+        value = {name: cells[i].strip() for name, i in col.items()}
+        for name in ("subject", "muscle", "session", "state", "file"):
+            if not value[name]:
+                raise InputError(
+                    f"{where} line {lineno}",
+                    f"the {name} is empty",
+                    f"fill in the {name} of every row",
+                )
+        state = value["state"].lower()
+        if state not in STATES:
+            close = difflib.get_close_matches(state, STATES, n=1, cutoff=0.5)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            bad_states.append(f"line {lineno}: {value['state']!r}{hint}")
+        file_path = Path(value["file"]).expanduser()
+        if not file_path.is_absolute():
+            file_path = base / file_path
+        rows.append(
+            ManifestRow(
+                lineno,
+                value["subject"],
+                value["muscle"],
+                value["side"],
+                value["session"],
+                state,
+                value["file"],
+                Path(os.path.normpath(file_path)),
+            )
+        )
+    if bad_states:
+        raise InputError(
+            where,
+            f"unknown state(s): {_listing(bad_states)}",
+            "give the state of each tap as relaxed or tensed",
+        )
+    seen: dict[Path, int] = {}
+    for r in rows:
+        if r.path in seen:
+            raise InputError(
+                f"{where} line {r.line}",
+                f"the file {r.file} is already listed on line {seen[r.path]}",
+                "list every tap file once",
+            )
+        seen[r.path] = r.line
+    missing = [f"line {r.line}: {r.file}" for r in rows if not r.path.is_file()]
+    if missing:
+        raise InputError(
+            where,
+            f"{len(missing)} tap file(s) not found: {_listing(missing)}",
+            f"check the paths (relative paths are relative to {base})",
+        )
+    return tuple(rows)

@@ -1,0 +1,180 @@
+r"""The results table of a batch: one row per analysis, as CSV and Parquet.
+
+Why a module of its own: ``results.csv`` is a file format other people's scripts
+read (its columns, :data:`RESULT_COLUMNS`, are kept; new ones are added at the
+end); it is rebuilt from the records alone.
+
+Results folder
+    ``RESULTS_DIR/analyses/<stem>.nc`` (the posterior,
+    :func:`~bayesmuscle.inference.state.save_state_result`) and
+    ``RESULTS_DIR/analyses/<stem>.json`` (the record) per analysis, ``<stem>``
+    made of the analysis' names, model and a hash of its key;
+    ``RESULTS_DIR/results.csv`` (and ``results.parquet`` if :mod:`pyarrow` is
+    importable), one row per analysis in manifest order (:data:`RESULT_COLUMNS`),
+    rebuilt from the records at the end of every run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from ..recording import atomic_write_text
+from .tasks import _KEY
+
+__all__ = ["RESULT_COLUMNS", "results_table", "write_results"]
+
+#: Summaries in the table: (column prefix, path into ``StateResult.to_dict()``).
+_SUMMARY_COLUMNS = (
+    ("Pi_d", ("Pi_d",)),
+    ("Pi_T", ("Pi_T",)),
+    ("Pi_T_decrement", ("Pi_T_decrement",)),
+    ("Pi_T_frequency", ("Pi_T_frequency",)),
+    ("r_alpha", ("r_alpha",)),
+    ("beta_relaxed", ("relaxed", "beta")),
+    ("f_hz_relaxed", ("relaxed", "f_hz")),
+    ("beta_tensed", ("tensed", "beta")),
+    ("f_hz_tensed", ("tensed", "f_hz")),
+)
+_STATS = ("mean", "sd", "hdi95_low", "hdi95_high")
+
+
+def _summary_columns(prefix: str) -> list[str]:
+    return [f"{prefix}_{s}" for s in _STATS]
+
+
+#: Columns of ``results.csv``: the issue's columns first, then the extras. Summaries
+#: are posterior mean, sd and 95 % HDI; ``Pi_*`` and ``r_alpha`` dimensionless,
+#: ``beta_*`` dimensionless, ``f_hz_*`` [Hz]; ``elapsed_s`` [s] is the analysis'
+#: wall time in its worker.
+RESULT_COLUMNS: tuple[str, ...] = (
+    *_KEY,
+    "model",
+    *_summary_columns("Pi_d"),
+    *_summary_columns("Pi_T"),
+    "converged",
+    "error",
+    *(c for prefix, _ in _SUMMARY_COLUMNS[2:] for c in _summary_columns(prefix)),
+    "ess_bulk_min",
+    "rhat_max",
+    "n_taps_relaxed",
+    "n_taps_tensed",
+    "n_rejected",
+    "rejected",
+    "seed",
+    "netcdf",
+    "elapsed_s",
+    "db_analysis_id",
+    "db_error",
+)
+
+
+def _get(d: Mapping[str, Any] | None, path: Sequence[str]) -> Any:
+    for k in path:
+        if not isinstance(d, Mapping):
+            return None
+        d = d.get(k)
+    return d
+
+
+def _row(record: Mapping[str, Any]) -> dict[str, Any]:
+    nan = math.nan
+    row: dict[str, Any] = {k: record.get(k) for k in (*_KEY, "model")}
+    result = record.get("result")
+    for prefix, path in _SUMMARY_COLUMNS:
+        s = _get(result, path)
+        lo, hi = s["hdi95"] if s else (None, None)
+        for stat, v in zip(_STATS, (_get(s, ("mean",)), _get(s, ("sd",)), lo, hi), strict=True):
+            row[f"{prefix}_{stat}"] = nan if v is None else float(v)
+    diag = _get(result, ("diagnostics",)) or {}
+    rejected = record.get("rejected") or []
+    db = record.get("db") or {}
+    row.update(
+        {
+            "converged": record.get("converged"),
+            "error": record.get("error"),
+            "ess_bulk_min": diag.get("ess_bulk_min"),
+            "rhat_max": diag.get("rhat_max"),
+            "n_taps_relaxed": record.get("n_taps_relaxed"),
+            "n_taps_tensed": record.get("n_taps_tensed"),
+            "n_rejected": len(rejected),
+            "rejected": "; ".join(f"{r['file']}: {r['error']}" for r in rejected) or None,
+            "seed": record.get("seed"),
+            "netcdf": record.get("netcdf"),
+            "elapsed_s": record.get("elapsed_s"),
+            "db_analysis_id": db.get("analysis_id"),
+            "db_error": record.get("db_error"),
+        }
+    )
+    return row
+
+
+def results_table(records: Sequence[Mapping[str, Any]]):
+    """The tidy results table, one row per analysis record.
+
+    Parameters
+    ----------
+    records : sequence of dict
+        Records of :func:`run_analysis` (or :func:`read_record`).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns :data:`RESULT_COLUMNS`; a failed analysis has ``error`` set, NaN
+        summaries and ``converged`` missing.
+    """
+    import pandas as pd
+
+    df = pd.DataFrame([_row(r) for r in records], columns=list(RESULT_COLUMNS))
+    for c in ("n_taps_relaxed", "n_taps_tensed", "n_rejected", "seed", "db_analysis_id"):
+        df[c] = df[c].astype("Int64")
+    for c in ("ess_bulk_min", "rhat_max", "elapsed_s"):
+        df[c] = pd.to_numeric(df[c], errors="coerce").astype(float)
+    df["converged"] = df["converged"].astype("boolean")
+    for c in (*_KEY, "model", "error", "rejected", "netcdf", "db_error"):
+        df[c] = df[c].astype("string")
+    return df
+
+
+def _have_pyarrow() -> bool:
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def write_results(out_dir: str | os.PathLike[str], records: Sequence[Mapping[str, Any]]):
+    """Write ``results.csv`` (and ``results.parquet`` with pyarrow), atomically.
+
+    Parameters
+    ----------
+    out_dir : str or path-like
+        The results folder.
+    records : sequence of dict
+        One per analysis, in table order.
+
+    Returns
+    -------
+    (pathlib.Path, pathlib.Path or None)
+        The CSV and the Parquet file (``None`` without pyarrow).
+    """
+    out = Path(out_dir)
+    df = results_table(records)
+    csv_path = out / "results.csv"
+    atomic_write_text(csv_path, df.to_csv(index=False))
+    if not _have_pyarrow():
+        return csv_path, None
+    pq_path = out / "results.parquet"
+    tmp = out / f".{pq_path.name}.{os.getpid()}.tmp"
+    try:
+        df.to_parquet(tmp, index=False)
+        os.replace(tmp, pq_path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+    return csv_path, pq_path

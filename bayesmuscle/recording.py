@@ -24,7 +24,6 @@ import difflib
 import io
 import math
 import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from . import _io
 from .errors import InputError
 
 __all__ = [
@@ -458,31 +458,13 @@ def write_tap_csv(recording: Recording, path: str | os.PathLike[str]) -> Path:
 
 
 def new_file_mode() -> int:
-    """Permission bits of a newly created file under the current umask (e.g. 0o644).
-
-    ``tempfile.mkstemp`` creates files readable by the owner only; files written
-    atomically get these ordinary permissions instead, so results stay readable by
-    a lab's shared group.
-    """
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
+    """Permission bits of a newly created file (:func:`bayesmuscle._io.new_file_mode`)."""
+    return _io.new_file_mode()
 
 
 def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file in the same folder and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        os.chmod(tmp, new_file_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """Write ``text`` to ``path`` atomically (:func:`bayesmuscle._io.atomic_path`)."""
+    _io.atomic_write_text(path, text)
 
 
 # ---------------------------------------------------------------------------

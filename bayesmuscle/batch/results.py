@@ -16,14 +16,13 @@ Results folder
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from ..recording import atomic_write_text
+from .._io import atomic_path, atomic_write_text
 from .tasks import _KEY
 
 __all__ = ["RESULT_COLUMNS", "results_table", "write_results"]
@@ -170,11 +169,6 @@ def write_results(out_dir: str | os.PathLike[str], records: Sequence[Mapping[str
     if not _have_pyarrow():
         return csv_path, None
     pq_path = out / "results.parquet"
-    tmp = out / f".{pq_path.name}.{os.getpid()}.tmp"
-    try:
+    with atomic_path(pq_path) as tmp:
         df.to_parquet(tmp, index=False)
-        os.replace(tmp, pq_path)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
     return csv_path, pq_path

@@ -33,7 +33,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -43,9 +42,9 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._io import atomic_path
 from .._random import RNGLike, as_generator
 from ..errors import ConvergenceWarning, InputError
-from ..recording import new_file_mode
 
 __all__ = [
     "Diagnostics",
@@ -692,16 +691,8 @@ def save_netcdf(idata, path: str | os.PathLike[str]) -> Path:
     pathlib.Path
     """
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_path(p) as tmp:
         idata.to_netcdf(tmp)
-        os.chmod(tmp, new_file_mode())
-        os.replace(tmp, p)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return p
 
 

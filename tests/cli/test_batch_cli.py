@@ -13,7 +13,7 @@ import pytest
 
 import bayesmuscle.inference.state as state_module
 from bayesmuscle.cli import main
-from tests.test_batch import FAST, FAST_SETTINGS, HEADER, make_cohort, table
+from tests.batch.helpers import FAST, FAST_SETTINGS, HEADER, make_cohort, table
 
 #: Runs the CLI with the FAST sampler (the batch takes the default settings at call
 #: time and ships them to the workers inside each task).

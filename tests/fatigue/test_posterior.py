@@ -1,17 +1,15 @@
-"""The fatigue posterior: priors, likelihood pieces, recovery of known parameters, manifests."""
+"""The fatigue posterior: likelihood pieces, recovery of known parameters, the result."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import warnings
 
 import numpy as np
 import pytest
 from matplotlib.figure import Figure
-from scipy import integrate, stats
 
-from bayesmuscle.errors import ConvergenceWarning, InputError
+from bayesmuscle.errors import ConvergenceWarning
 from bayesmuscle.fatigue import posterior as P
 from bayesmuscle.fatigue.capacity import FatigueCurves, simulate_capacity
 from bayesmuscle.fatigue.posterior import (
@@ -19,11 +17,7 @@ from bayesmuscle.fatigue.posterior import (
     FatiguePrior,
     ProbePosteriors,
     fit_fatigue,
-    fit_protocol_manifest,
     plot_fatigue_fit,
-    read_manifest,
-    reference_curves,
-    simulate_probe_manifest,
 )
 from bayesmuscle.fatigue.series import (
     ProbeSeries,
@@ -31,40 +25,22 @@ from bayesmuscle.fatigue.series import (
     simulate_endurance_trials,
     simulate_protocol,
 )
-from bayesmuscle.inference.sampling import SamplerConfig, diagnostics_of, laplace
+from bayesmuscle.inference.sampling import diagnostics_of, laplace
+from tests.fatigue.helpers import PI_T_MAX, QUICK, RTOL_CLOSED, TRUTH, _quiet
 
-TRUTH = FatigueCurves(c_inf=0.12, tau_F_s=90.0, tau_R_s=70.0, b0_s=22.0, b1=-2.0)
-PI_T_MAX = 3.0
-RTOL_CLOSED = 1e-12  # vectorised recursion vs simulate_capacity: rounding only
-ATOL_DENSITY = 1e-8  # quadrature of a normalised prior density
 RTOL_PRIOR_MOMENT = 0.06  # prior-only posterior mean vs prior mean: MC error ~1.5 %, 4 sd
+
+
 RTOL_PRIOR_SD = 0.12  # and its sd (heavier-tailed log-normal: MC error ~3 %)
+
+
 RTOL_LAPLACE = 1e-5  # mode and covariance of a Gaussian: optimiser and FD tolerance
+
+
 # a calibrated posterior has the truth within 3 sd of its mean in ~99.7 % of data sets
 # (Gaussian), so 12 checks (6 parameters, 2 seeds) fail by chance ~3 % of the time; the
 # 95 % HDI would fail ~46 % (c_inf, prior-limited, is 2.1 sd off for seed 0)
 N_SD_RECOVERY = 3.0
-
-#: A cheap sampler for tests that check plumbing rather than accuracy.
-QUICK = SamplerConfig(
-    n_walkers=16,
-    n_ensembles=2,
-    n_warmup=50,
-    n_steps=100,
-    max_steps=100,
-    min_ess=0.0,
-    iat_factor=0.0,
-    rhat_max=10.0,
-    moves="independence",
-    progress=False,
-    min_draws_per_chain=20,
-)
-
-
-def _quiet(fn, *args, **kwargs):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        return fn(*args, **kwargs)
 
 
 @pytest.fixture(scope="module", params=[0, 1])
@@ -80,64 +56,6 @@ def full_fit(request):
 def series_only_fit():
     series = simulate_protocol(TRUTH, PI_T_MAX, rng=3)
     return fit_fatigue(series, rng=3)
-
-
-# ---------------------------------------------------------------------------
-# priors and pieces
-# ---------------------------------------------------------------------------
-
-
-def test_prior_is_centred_on_published_neighbours():
-    prior = FatiguePrior()
-    F, R, r = 0.00970, 0.00091, 15.0  # Frey-Law 2012 general, Looft 2018 multiplier
-    assert prior.c_inf[0] == pytest.approx(R / (F + R), rel=RTOL_CLOSED)
-    assert prior.tau_F_s[0] == pytest.approx(1 / (F + R), rel=RTOL_CLOSED)
-    assert prior.tau_R_s[0] == pytest.approx(1 / (r * R), rel=RTOL_CLOSED)
-    assert (prior.b0_s[0], prior.b1[0]) == (21.92, -1.98)  # Frey-Law & Avin 2010 general
-    knee = FatiguePrior.for_joint("knee", Pi_T_max=(5.0, 0.5))
-    assert knee.tau_R_s[0] == pytest.approx(1 / (15.0 * 0.00149), rel=RTOL_CLOSED)
-    assert (knee.b0_s[0], knee.b1[0], knee.Pi_T_max) == (19.38, -1.88, (5.0, 0.5))
-    assert reference_curves("trunk").tau_R_s == pytest.approx(1 / (15.0 * 0.00075))
-    for bad in (
-        {"c_inf": (1.2, 1.0)},
-        {"b1": (2.0, 0.2)},
-        {"tau_F_s": (60.0, 0.0)},
-        {"endurance_log_sd": -0.1},
-    ):
-        with pytest.raises(ValueError):
-            FatiguePrior(**bad)
-    with pytest.raises(ValueError, match="unknown joint"):
-        FatiguePrior.for_joint("wrist")
-
-
-def test_prior_density_is_the_stated_logit_normal_and_log_normals():
-    prior = FatiguePrior()
-    draws = prior.sample(50, rng=2)
-    theta = np.column_stack([draws[n] for n in FATIGUE_PARAMETERS])
-    theta[:, [0, 2, 3, 4]] = np.log(theta[:, [0, 2, 3, 4]])  # sampled: c_inf, b1 as they are
-    x = theta.copy()
-    x[:, 1] = np.log(theta[:, 1] / (1 - theta[:, 1]))
-    x[:, 5] = np.log(-theta[:, 5])
-    # normals of (ln, logit, ln, ln, ln, ln(-)) and the Jacobians of logit and ln(-b1)
-    expected = stats.norm.logpdf(x, prior.location(), prior.scale()).sum(axis=1)
-    expected -= np.log(theta[:, 1] * (1 - theta[:, 1])) + np.log(-theta[:, 5])
-    np.testing.assert_allclose(prior.log_density(theta), expected, rtol=RTOL_CLOSED)
-    # the c_inf marginal is a normalised density on (0, 1)
-    mu, sd = prior.location()[1], prior.scale()[1]
-    mass = integrate.quad(
-        lambda c: stats.norm.pdf(math.log(c / (1 - c)), mu, sd) / (c * (1 - c)),
-        0,
-        1,
-        points=[prior.c_inf[0]],
-    )[0]
-    assert mass == pytest.approx(1.0, abs=ATOL_DENSITY)
-    outside = theta[:4].copy()
-    outside[:3, 1] = (-0.1, 1.0, np.nan)
-    outside[3, 5] = 0.5
-    assert np.all(prior.log_density(outside) == -np.inf)
-    big = prior.sample(4000, rng=1)
-    assert np.median(big["tau_F_s"]) == pytest.approx(prior.tau_F_s[0], rel=0.05)
-    assert np.all(big["b1"] < 0) and np.all((big["c_inf"] > 0) & (big["c_inf"] < 1))
 
 
 def test_vectorised_capacity_equals_simulate_capacity():
@@ -185,11 +103,6 @@ def test_prior_only_logic():
     # a submaximal effort uses ET(u) and c_inf, but tau_F_s only acts above u = 0.95
     assert flags([0.5, 0.0, 0.0, 0.0]) == ("tau_F_s",)
     assert flags([0.97, 0.0, 0.0, 0.0]) == ()
-
-
-# ---------------------------------------------------------------------------
-# fits
-# ---------------------------------------------------------------------------
 
 
 def test_fit_recovers_known_parameters(full_fit):
@@ -284,111 +197,3 @@ def test_fit_rejects_wrong_types():
         fit_fatigue(series, endurance=[(0.5, 60.0)])
     with pytest.raises(ValueError, match="positive definite"):
         ProbePosteriors(series, np.zeros(28), -np.eye(28))
-
-
-# ---------------------------------------------------------------------------
-# manifests
-# ---------------------------------------------------------------------------
-
-
-def _touch(folder, *names):
-    for n in names:
-        (folder / n).write_text("x\n")
-
-
-H = "time_s,state,file,activation"
-GOOD_ROWS = [
-    "0,relaxed,r1.csv,",
-    "0,relaxed,r2.csv,",
-    "0,probe,a1.csv,1",
-    "0,probe,a2.csv,1",
-    "60,probe,b1.csv,0",
-    "60,probe,b2.csv,0",
-]
-
-
-def _manifest(tmp_path, header, rows):
-    _touch(tmp_path, "r1.csv", "r2.csv", "a1.csv", "a2.csv", "b1.csv", "b2.csv")
-    p = tmp_path / "MANIFEST.csv"
-    p.write_text("\n".join([header, *rows]) + "\n")
-    return p
-
-
-def test_read_manifest_groups_probes(tmp_path):
-    m = read_manifest(_manifest(tmp_path, "time_s,state,file,activation", GOOD_ROWS))
-    assert len(m) == 2 and [p.name for p in m.relaxed] == ["r1.csv", "r2.csv"]
-    np.testing.assert_array_equal(m.probe_time_s, [0.0, 60.0])
-    np.testing.assert_array_equal(m.activation, [1.0, 0.0])
-    assert [f.name for f in m.probe_files[1]] == ["b1.csv", "b2.csv"]
-    # without the activation column every interval is rest; columns in any order
-    rows = [",".join(reversed(r.split(",")[:3])) for r in GOOD_ROWS]
-    m2 = read_manifest(_manifest(tmp_path, "file,state,time_s", rows))
-    np.testing.assert_array_equal(m2.activation, [0.0, 0.0])
-
-
-@pytest.mark.parametrize(
-    ("header", "rows", "match"),
-    [
-        ("time_s,state", GOOD_ROWS, "missing column"),
-        ("time_s,state,file,actvation", GOOD_ROWS, "unknown column"),
-        (H, [*GOOD_ROWS, "30,probe,c.csv,0"], "time decreases"),
-        (H, [*GOOD_ROWS[:5], "60,tensed,b2.csv,0"], "unknown state"),
-        (H, [*GOOD_ROWS, "90,probe,missing.csv,0"], "not found"),
-        (H, [*GOOD_ROWS, "90,probe,a1.csv,0"], "listed twice"),
-        (H, [*GOOD_ROWS[:5], "60,probe,b2.csv,1.5"], r"outside \[0, 1\]"),
-        (H, [*GOOD_ROWS[:5], "60,probe,b2.csv,1"], "differs"),
-        (H, [*GOOD_ROWS[:5], "60,probe,b2.csv,"], "activation is empty"),
-        (H, [*GOOD_ROWS[:5], "abc,probe,b2.csv,0"], "not a number"),
-        (H, GOOD_ROWS[1:], "1 relaxed tap file"),
-        (H, GOOD_ROWS[:5], "only 1 tap file"),
-        (H, GOOD_ROWS[:2], "no probe rows"),
-        (H, [*GOOD_ROWS[:5], "60,probe"], "expected 4"),
-    ],
-)
-def test_bad_manifests(tmp_path, header, rows, match):
-    with pytest.raises(InputError, match=match):
-        read_manifest(_manifest(tmp_path, header, rows))
-
-
-@pytest.fixture(scope="module")
-def manifest_fit(tmp_path_factory):
-    """Four probes of a short protocol, simulated as tap recordings."""
-    folder = tmp_path_factory.mktemp("manifest")
-    t = np.array([0.0, 60.0, 120.0, 300.0])
-    u = np.array([1.0, 1.0, 0.0, 0.0])
-    path = simulate_probe_manifest(
-        folder, TRUTH, PI_T_MAX, time_s=t, activation=u, k_relaxed=6, k_probe=5, rng=11
-    )
-    res = _quiet(fit_protocol_manifest, path, state_config=QUICK, rng=2)
-    return res, 3.0 * simulate_capacity(t, u, TRUTH)
-
-
-def test_manifest_end_to_end_recovers_the_protocol(manifest_fit):
-    res, pi_true = manifest_fit
-    probes = res.probes
-    assert res.n_probes == 4 and res.prior_only == ("b0_s", "b1")
-    # each probe's state posterior covers its true Pi_T (3 sd)
-    z_sd = np.sqrt(np.diag(probes.log1p_cov))
-    assert np.all(np.abs(probes.log1p_mean - np.log1p(pi_true)) < 3 * z_sd)
-    for name, truth in (
-        ("Pi_T_max", PI_T_MAX),
-        ("tau_F_s", TRUTH.tau_F_s),
-        ("tau_R_s", TRUTH.tau_R_s),
-        ("c_inf", TRUTH.c_inf),
-    ):
-        s = res.summaries[name]
-        assert s.hdi_low <= truth <= s.hdi_high, (name, s)
-    assert len(probes.diagnostics) == 4
-
-
-def test_manifest_carries_the_shared_reference_uncertainty(manifest_fit):
-    res, _ = manifest_fit
-    cov = res.probes.log1p_cov
-    corr = cov / np.sqrt(np.outer(np.diag(cov), np.diag(cov)))
-    off = corr[~np.eye(4, dtype=bool)]
-    assert np.all(off > 0.1)  # every probe shares the relaxed reference
-    # ignoring that correlation would understate the uncertainty of Pi_T_max
-    diag = ProbePosteriors(res.probes.series, res.probes.log1p_mean, np.diag(np.diag(cov)))
-    narrow = _quiet(fit_fatigue, diag, rng=2)
-    assert res.summaries["Pi_T_max"].sd > 1.05 * narrow.summaries["Pi_T_max"].sd
-    assert "log1p_Pi_T_cov" in res.idata.constant_data

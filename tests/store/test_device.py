@@ -27,7 +27,7 @@ from bayesmuscle.model import MuscleState
 from bayesmuscle.recording import read_device_export
 from bayesmuscle.simulate import save_multiscan, simulate_muscle
 
-EXPORT = Path(__file__).resolve().parents[1] / "data" / "myoton_export_anon.csv"
+EXPORT = Path(__file__).resolve().parents[2] / "data" / "myoton_export_anon.csv"
 SUBJECT = "S04"
 #: The sites of S04's pairs (export_muscle_name) and the date of its visit.
 L23, L45 = "Lumbar Fascia Central F. TLB L2-3", "Lumbar Fascia Central F. TLB L4-5"

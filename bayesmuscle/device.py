@@ -42,7 +42,6 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import butter, find_peaks, sosfiltfilt
 
 from .errors import InputError
 from .recording import MAX_FREQUENCY_HZ, MIN_FREQUENCY_HZ, Recording
@@ -198,6 +197,10 @@ def device_parameters(
         If fewer than two same-sign peaks follow the tap (no measurable
         oscillation).
     """
+    # imported here: scipy.signal takes a second to import, and the command line
+    # reads this module's constants at start-up
+    from scipy.signal import butter, find_peaks, sosfiltfilt
+
     if not (m_probe_kg > 0 and math.isfinite(m_probe_kg)):
         raise ValueError("m_probe_kg must be positive")
     where = recording.source or "recording"

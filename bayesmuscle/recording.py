@@ -6,7 +6,13 @@ Tap CSV
     with ``#`` before the header are ignored (comments). Sampling must be uniform:
     every interval may differ from the mean interval by at most
     :data:`SAMPLING_TOLERANCE` (1 %) of it, which admits times rounded to a few
-    microseconds but not dropped samples.
+    microseconds but not dropped samples. Times that cannot be from the onset
+    (absolute logger timestamps: the first more than :data:`MAX_ONSET_LAG_S` after
+    it, or the whole tap before it) are re-referenced to the onset detected in the
+    signal (:func:`detect_onset`), and the recording's ``metadata["notes"]`` says
+    so. Files are read in chunks (memory about the size of the samples' arrays),
+    and only regular files and pipes with a writer are read: devices, sockets and
+    FIFOs nobody writes to are refused before anything blocks.
 
 Device export
     The per-tap CSV exported by MyotonPRO-style software (``PHYSICS.md`` section 4),
@@ -21,11 +27,14 @@ from __future__ import annotations
 
 import csv
 import difflib
+import hashlib
 import io
 import math
+import numbers
 import os
+import stat
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -40,14 +49,22 @@ __all__ = [
     "DEFAULT_FS_HZ",
     "DEFAULT_TAP_DURATION_S",
     "EXPORT_COLUMNS",
+    "MAX_ABS_ACCELERATION_M_S2",
     "MAX_FREQUENCY_HZ",
+    "MAX_ONSET_LAG_S",
     "MIN_FREQUENCY_HZ",
     "SAMPLING_TOLERANCE",
     "TAP_CSV_HEADER",
     "Recording",
     "check_tap",
+    "detect_onset",
+    "excerpt",
+    "parse_tap_csv",
     "read_device_export",
+    "read_input_bytes",
     "read_tap_csv",
+    "tap_inputs",
+    "unique_by_content",
     "write_tap_csv",
 ]
 
@@ -65,6 +82,19 @@ SAMPLING_TOLERANCE = 0.01
 #: A run of samples pinned at the signal's extreme longer than this [s] (and at
 #: least 4 samples) is taken as clipping at the sensor's rail.
 CLIP_RUN_S = 0.002
+#: Largest plausible delay [s] of a tap's first sample after its onset; a file
+#: whose times start later holds absolute timestamps (its free oscillation has
+#: died out by then: the slowest admitted tap decays over about 0.1 s).
+MAX_ONSET_LAG_S = 0.1
+#: Largest acceleration magnitude a recording may hold [m/s^2] (1e5 g, far beyond
+#: any accelerometer's range; larger values are a unit or scaling error and would
+#: overflow the analyses' sums of squares).
+MAX_ABS_ACCELERATION_M_S2 = 1e6
+#: Onset detection: the rise of the tap is where the signal first leaves its
+#: initial level by this fraction of its largest excursion ...
+ONSET_RISE_FRACTION = 0.1
+#: ... and the onset the last sample before it within this many noise sd of it.
+ONSET_QUIET_SD = 3.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,8 +130,18 @@ class Recording:
 
     def __post_init__(self) -> None:
         where = self.source or "recording"
+        raw = self.acceleration_m_s2
+        if isinstance(raw, str | bytes | os.PathLike):
+            raise InputError(
+                where, "acceleration is a path or text, not samples",
+                "read a tap CSV with read_tap_csv(path), or pass an array of numbers in m/s^2",
+            )  # fmt: skip
+        if np.iscomplexobj(raw):
+            raise InputError(
+                where, "acceleration is complex", "pass the real acceleration in m/s^2"
+            )
         try:
-            acc = np.array(self.acceleration_m_s2, dtype=float)
+            acc = np.array(raw, dtype=float)
         except (TypeError, ValueError) as exc:
             raise InputError(
                 where, "acceleration is not numeric", "pass an array of numbers in m/s^2"
@@ -121,10 +161,25 @@ class Recording:
                 f"acceleration has NaN or inf values (first at sample {bad})",
                 "remove or re-export the damaged samples",
             )
+        big = np.abs(acc) > MAX_ABS_ACCELERATION_M_S2
+        if big.any():
+            k = int(np.flatnonzero(big)[0])
+            raise InputError(
+                where,
+                f"acceleration {acc[k]:.3g} m/s^2 at sample {k} is beyond any accelerometer's "
+                f"range (|a| <= {MAX_ABS_ACCELERATION_M_S2:.0e} m/s^2)",
+                "give the acceleration in m/s^2 (check the unit and scaling of the export)",
+            )
         acc.setflags(write=False)
         object.__setattr__(self, "acceleration_m_s2", acc)
         for name in ("fs_hz", "t0_s", "tap_duration_s"):
-            value = float(getattr(self, name))
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise InputError(
+                    where, f"{name} must be a number, got {type(value).__name__} {value!r:.40}",
+                    f"give {name} as a number in {'Hz' if name == 'fs_hz' else 'seconds'}",
+                )  # fmt: skip
+            value = float(value)
             if not math.isfinite(value):
                 raise InputError(where, f"{name} is not finite", f"give a finite {name}")
             object.__setattr__(self, name, value)
@@ -158,9 +213,14 @@ class Recording:
 
     @property
     def free_start_index(self) -> int:
-        """Index of the first sample at or after the end of the tap force."""
-        k = math.ceil((self.tap_duration_s - self.t0_s) * self.fs_hz - 1e-9)
-        return int(min(max(k, 0), self.n_samples))
+        r"""Index of the first sample at or after the end of the tap force.
+
+        :math:`k = \lceil (T_{tap} - t_0) f_s \rceil`, clipped to ``[0, n_samples]``.
+        """
+        x = (self.tap_duration_s - self.t0_s) * self.fs_hz - 1e-9
+        if not x < self.n_samples:  # also an overflow to inf: nothing is free
+            return self.n_samples
+        return int(max(math.ceil(x), 0))
 
     def free_oscillation(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Time [s] and acceleration [m/s^2] of the samples after the tap force ends."""
@@ -191,6 +251,8 @@ def check_tap(recording: Recording) -> Recording:
     Checks, each with its own :class:`~bayesmuscle.errors.InputError`:
 
     * sampling at least ``4 * MAX_FREQUENCY_HZ`` (240 Hz);
+    * a first sample at most :data:`MAX_ONSET_LAG_S` after the tap's onset
+      (later means the time axis is not from the onset);
     * at least two periods of the slowest admitted oscillation
       (:data:`MIN_FREQUENCY_HZ`, 6 Hz) after the tap force ends;
     * a signal that is not flat (constant) after the tap;
@@ -213,6 +275,14 @@ def check_tap(recording: Recording) -> Recording:
             f"sampling rate {recording.fs_hz:.1f} Hz is too low for oscillations up to "
             f"{MAX_FREQUENCY_HZ:.0f} Hz",
             f"record at {4 * MAX_FREQUENCY_HZ:.0f} Hz or faster (devices use 3200 Hz)",
+        )
+    if recording.t0_s > MAX_ONSET_LAG_S:
+        raise InputError(
+            where,
+            f"the first sample is {recording.t0_s:.6g} s after the tap's onset, so the tap "
+            "is over before the recording starts: the time axis is not from the onset",
+            "give t0_s relative to the tap's onset (read_tap_csv detects the onset of a "
+            "file with absolute times)",
         )
     _, acc = recording.free_oscillation()
     need_s = 2.0 / MIN_FREQUENCY_HZ
@@ -257,8 +327,236 @@ def _longest_run(mask: NDArray[np.bool_]) -> int:
 
 
 # ---------------------------------------------------------------------------
-# text-file helpers shared by every reader
+# reading inputs: one read of what the user named, shared by every reader
 # ---------------------------------------------------------------------------
+
+#: Bytes read per chunk by the tap reader (its memory besides the samples).
+READ_CHUNK_BYTES = 1 << 22
+#: Longest excerpt of a file's content an error message quotes [characters].
+EXCERPT_CHARS = 24
+
+
+def excerpt(text: str | bytes, limit: int = EXCERPT_CHARS) -> str:
+    """A short, sanitised, quoted excerpt of file content for an error message.
+
+    Control and other non-printable characters become ``?``, runs of white space
+    one space, and text longer than ``limit`` characters is cut with ``...``: a
+    message never echoes whole lines of a file that may not be what it claims to be.
+    """
+    if isinstance(text, bytes):
+        text = text.decode("latin-1")
+    clean = " ".join("".join(c if c.isprintable() else "?" for c in text).split())
+    if len(clean) > limit:
+        clean = clean[: max(limit - 3, 1)] + "..."
+    return repr(clean)
+
+
+def _special_file_error(p: Path, mode: int, what: str) -> InputError:
+    kind = (
+        "a character device" if stat.S_ISCHR(mode)
+        else "a block device" if stat.S_ISBLK(mode)
+        else "a socket" if stat.S_ISSOCK(mode)
+        else "not a regular file"
+    )  # fmt: skip
+    return InputError(str(p), f"is {kind}, not a file", f"give the path of {what}")
+
+
+def _open_input(path: str | os.PathLike[str], what: str) -> tuple[io.BufferedReader, bool]:
+    """Open an input for reading once, refusing what could block or never end.
+
+    Regular files are opened as usual. A pipe (``-`` is not special: use
+    ``/dev/stdin``; ``<(...)`` and ``/dev/stdin`` are pipes) is opened without
+    blocking: if nothing writes to it, it is refused instead of waiting forever.
+    Directories, devices and sockets are refused before opening.
+
+    Returns
+    -------
+    file, bool
+        The binary file and whether it is a pipe.
+    """
+    p = Path(path)
+    try:
+        mode = os.stat(p).st_mode
+    except FileNotFoundError:
+        raise InputError(str(p), "no such file", f"check the path of {what}") from None
+    except OSError as exc:
+        raise InputError(str(p), f"cannot be read ({exc.strerror})", "check the path") from None
+    if stat.S_ISDIR(mode):
+        raise InputError(str(p), "is a directory, not a file", f"give the path of {what}")
+    if stat.S_ISREG(mode):
+        try:
+            return open(p, "rb"), False
+        except OSError as exc:
+            raise InputError(str(p), f"cannot be read ({exc.strerror})",
+                             "check permissions") from None  # fmt: skip
+    if not stat.S_ISFIFO(mode):
+        raise _special_file_error(p, mode, what)
+    try:
+        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError as exc:
+        raise InputError(str(p), f"cannot be read ({exc.strerror})", "check permissions") from None
+    try:
+        first = os.read(fd, 1)
+    except BlockingIOError:  # a writer is there and has not written yet: wait for it
+        first = None
+    except OSError as exc:
+        os.close(fd)
+        raise InputError(str(p), f"cannot be read ({exc.strerror})", "check the pipe") from None
+    if first == b"":
+        os.close(fd)
+        raise InputError(
+            str(p), "is a pipe with nothing written to it (no program is writing, or it wrote "
+            "nothing)", f"give the path of {what}, or start the program that writes it first",
+        )  # fmt: skip
+    os.set_blocking(fd, True)
+    fh = io.BufferedReader(_Prefixed(fd, first or b""))
+    return fh, True
+
+
+class _Prefixed(io.RawIOBase):
+    """A raw reader of a file descriptor that first returns bytes already read."""
+
+    def __init__(self, fd: int, prefix: bytes) -> None:
+        self._fd, self._prefix = fd, prefix
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buf) -> int:  # type: ignore[override]
+        if self._prefix:
+            n = min(len(buf), len(self._prefix))
+            buf[:n] = self._prefix[:n]
+            self._prefix = self._prefix[n:]
+            return n
+        data = os.read(self._fd, len(buf))
+        buf[: len(data)] = data
+        return len(data)
+
+    def close(self) -> None:
+        if not self.closed:
+            os.close(self._fd)
+        super().close()
+
+
+def read_input_bytes(path: str | os.PathLike[str], what: str) -> bytes:
+    """The bytes of one input, read once (a regular file or a pipe with a writer).
+
+    Callers that parse, hash and store an input use these same bytes, so a pipe
+    (``/dev/stdin``, ``<(...)``) is read once and a file that changes meanwhile
+    cannot give a stored copy that differs from what was analysed.
+
+    Raises
+    ------
+    InputError
+        A missing file, a directory, a device or socket, a pipe nobody writes to,
+        or a read error.
+    """
+    fh, _ = _open_input(path, what)
+    try:
+        with fh:
+            return fh.read()
+    except OSError as exc:
+        raise InputError(str(path), f"cannot be read ({exc.strerror})", "check the file") from None
+
+
+def content_sha256(content: bytes) -> str:
+    """SHA-256 (hex) of an input's bytes: the identity of a tap file everywhere."""
+    return hashlib.sha256(content).hexdigest()
+
+
+def unique_by_content(
+    paths: Sequence[str | os.PathLike[str]], what: str = "a tap CSV"
+) -> tuple[list[tuple[str, bytes]], list[tuple[str, str]]]:
+    """Each input read once, with files of identical content (SHA-256) kept once.
+
+    Parameters
+    ----------
+    paths : sequence of path
+        The inputs, in order.
+    what : str
+        What each file should be (for messages).
+
+    Returns
+    -------
+    kept : list of (str, bytes)
+        The first file of each content, in order, with its bytes.
+    duplicates : list of (str, str)
+        ``(duplicate, original)``: files left out because an earlier one has the
+        same bytes (the same tap given twice is one tap, not two).
+    """
+    kept: list[tuple[str, bytes]] = []
+    duplicates: list[tuple[str, str]] = []
+    seen: dict[str, str] = {}
+    for path in paths:
+        content = read_input_bytes(path, what)
+        sha = content_sha256(content)
+        if sha in seen:
+            duplicates.append((str(path), seen[sha]))
+            continue
+        seen[sha] = str(path)
+        kept.append((str(path), content))
+    return kept, duplicates
+
+
+def tap_inputs(taps: Any, what: str, allowed: tuple[type, ...] = ()) -> list[Any]:
+    """A list of tap inputs (Recordings or tap CSV paths), refusing what is not one.
+
+    Refuses a single path string (iterating it would give its characters), a
+    lone Recording, and elements that are neither a :class:`Recording`, a path, nor
+    an instance of ``allowed`` (for example numbers or arrays).
+
+    Parameters
+    ----------
+    taps : sequence
+        The inputs.
+    what : str
+        Their name in messages (``"relaxed"``).
+    allowed : tuple of type
+        Further accepted element types (e.g. a stage-1 estimate).
+    """
+    if isinstance(taps, str | bytes | os.PathLike):
+        raise InputError(
+            what, f"is a single path ({excerpt(os.fsdecode(taps), 60)}), not a list of taps",
+            f"pass a list: [{os.fsdecode(taps)!r:.60}]",
+        )  # fmt: skip
+    if isinstance(taps, Recording) or not isinstance(taps, Iterable):
+        raise InputError(what, f"must be a list of taps, got {type(taps).__name__}",
+                         "pass a list of Recordings or tap CSV paths")  # fmt: skip
+    out = list(taps)
+    for i, tap in enumerate(out):
+        if not isinstance(tap, Recording | str | os.PathLike | allowed):
+            raise InputError(
+                f"{what}[{i}]", f"is a {type(tap).__name__}, not a tap",
+                "pass Recordings (bayesmuscle.recording.Recording) or tap CSV paths",
+            )  # fmt: skip
+    return out
+
+
+def check_duration_s(value: Any, name: str = "tap_duration_s") -> float:
+    """A duration argument [s]: a real number, finite and positive (not a string)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise InputError(name, f"must be a number of seconds, got {type(value).__name__} "
+                         f"{value!r:.40}", f"give e.g. {name}=0.015")  # fmt: skip
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(name, f"must be a positive duration, got {value!r}",
+                         f"give e.g. {name}=0.015")  # fmt: skip
+    return float(value)
+
+
+def _decode(raw: bytes, p: str, what: str) -> str:
+    if b"\x00" in raw[:65536]:
+        raise InputError(
+            p, "is not a text file (it contains binary data)", f"give {what} as CSV text"
+        )
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        text = raw.decode("latin-1")
+        if sum(not (c.isprintable() or c.isspace()) for c in text[:4096]) > 8:
+            raise InputError(
+                p, "is not a text file (undecodable bytes)", f"give {what} as CSV text"
+            ) from None
+        return text
 
 
 def read_text(path: str | os.PathLike[str], what: str) -> str:
@@ -267,7 +565,7 @@ def read_text(path: str | os.PathLike[str], what: str) -> str:
     Parameters
     ----------
     path : str or path-like
-        The file.
+        The file (a regular file or a pipe with a writer; see :func:`read_input_bytes`).
     what : str
         What the file should be (used in messages), e.g. ``"a tap CSV"``.
 
@@ -276,45 +574,42 @@ def read_text(path: str | os.PathLike[str], what: str) -> str:
     str
         The file's text (UTF-8, a leading BOM removed; Latin-1 accepted as fallback).
     """
-    p = Path(path)
-    if not p.exists():
-        raise InputError(str(p), "no such file", f"check the path of {what}")
-    if p.is_dir():
-        raise InputError(str(p), "is a directory, not a file", f"give the path of {what}")
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise InputError(str(p), f"cannot be read ({exc.strerror})", "check permissions") from exc
+    raw = read_input_bytes(path, what)
     if not raw.strip():
-        raise InputError(str(p), "the file is empty", f"give {what} with a header and data")
-    if b"\x00" in raw[:65536]:
-        raise InputError(
-            str(p), "is not a text file (it contains binary data)", f"give {what} as CSV text"
-        )
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        text = raw.decode("latin-1")
-        if sum(not (c.isprintable() or c.isspace()) for c in text[:4096]) > 8:
-            raise InputError(
-                str(p), "is not a text file (undecodable bytes)", f"give {what} as CSV text"
-            ) from None
-    return text
+        raise InputError(str(path), "the file is empty", f"give {what} with a header and data")
+    return _decode(raw, str(path), what)
 
 
 def header_error(path: str, found: list[str], expected: tuple[str, ...]) -> InputError:
-    """An :class:`InputError` for a wrong CSV header, suggesting the closest names."""
+    """An :class:`InputError` for a wrong CSV header, suggesting the closest names.
+
+    Column names are quoted only as short sanitised excerpts (:func:`excerpt`), and
+    a first line with no name close to any expected one is not quoted at all
+    (it may be a line of a file that is not a table).
+    """
+    close_any = any(
+        difflib.get_close_matches(name, expected, n=1, cutoff=0.6) or name in expected
+        for name in found
+    )
+    missing = [name for name in expected if name not in found]
+    if not close_any:
+        problem = f"the first line is not the header {','.join(expected)}"
+        if missing:
+            problem += f"; missing column(s) {', '.join(missing)}"
+        return InputError(path, problem, f"give a CSV whose header line is {','.join(expected)}")
     hints = []
     for name in found:
         if name not in expected:
             close = difflib.get_close_matches(name, expected, n=1, cutoff=0.6)
-            hints.append(f"{name!r} (did you mean {close[0]!r}?)" if close else repr(name))
-    missing = [name for name in expected if name not in found]
-    problem = f"the header is {','.join(found) or '(empty)'}"
+            hints.append(
+                f"{excerpt(name)} (did you mean {close[0]!r}?)" if close else excerpt(name)
+            )
+    shown = ",".join(n if n in expected else excerpt(n)[1:-1] for n in found[:8])
+    problem = f"the header is {shown or '(empty)'}{',...' if len(found) > 8 else ''}"
     if missing:
         problem += f"; missing column(s) {', '.join(missing)}"
     if hints:
-        problem += f"; unexpected {', '.join(hints)}"
+        problem += f"; unexpected {', '.join(hints[:4])}"
     return InputError(path, problem, f"use the header line {','.join(expected)}")
 
 
@@ -326,13 +621,13 @@ def parse_float(text: str, path: str, line: int, column: str) -> float:
     except ValueError:
         raise InputError(
             f"{path} line {line}",
-            f"{column} value {text.strip()!r} is not a number",
+            f"{column} value {excerpt(text.strip())} is not a number",
             "fix or remove that row",
         ) from None
     if not math.isfinite(value):
         raise InputError(
             f"{path} line {line}",
-            f"{column} value {text.strip()!r} is NaN or infinite",
+            f"{column} value {excerpt(text.strip())} is NaN or infinite",
             "fix or remove that row",
         )
     return value
@@ -352,6 +647,161 @@ def data_lines(text: str) -> list[tuple[int, str]]:
 # ---------------------------------------------------------------------------
 
 
+def _chunks(fh) -> Iterator[list[bytes]]:
+    """Lines of a binary file in chunks of about :data:`READ_CHUNK_BYTES`."""
+    while True:
+        lines = fh.readlines(READ_CHUNK_BYTES)
+        if not lines:
+            return
+        yield lines
+
+
+def _rows_slow(lines: list[str], numbers_: NDArray, where: str) -> NDArray[np.float64]:
+    """Parse rows one by one: the located error of the first bad row."""
+    out = np.empty((len(lines), 2))
+    for k, (lineno, line) in enumerate(zip(numbers_, lines, strict=True)):
+        cells = line.split(",")
+        if len(cells) != 2:
+            raise InputError(
+                f"{where} line {lineno}",
+                f"expected 2 comma-separated values, found {len(cells)}",
+                "use a decimal point and one comma between time and acceleration",
+            )
+        out[k, 0] = parse_float(cells[0], where, int(lineno), "time_s")
+        out[k, 1] = parse_float(cells[1], where, int(lineno), "acceleration_m_s2")
+    return out
+
+
+def _parse_rows(lines: list[str], numbers_: NDArray, where: str) -> NDArray[np.float64]:
+    """Rows ``time,acceleration`` of one chunk: NumPy's parser, the slow one on errors."""
+    try:
+        with np.errstate(all="ignore"):
+            rows = np.loadtxt(lines, delimiter=",", dtype=float, ndmin=2, comments=None)
+    except ValueError:
+        return _rows_slow(lines, numbers_, where)
+    if rows.shape[1] != 2 or not np.all(np.isfinite(rows)):
+        return _rows_slow(lines, numbers_, where)
+    return rows
+
+
+def _tap_table(fh, where: str) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
+    """The samples ``(n, 2)`` of a tap CSV stream and their 1-based line numbers."""
+    blocks: list[NDArray[np.float64]] = []
+    line_blocks: list[NDArray[np.int32]] = []
+    header: list[str] | None = None
+    base = 0
+    seen_bytes = False
+    for k, raw_lines in enumerate(_chunks(fh)):
+        if k == 0:
+            head = b"".join(raw_lines[:2000])[:65536]
+            if b"\x00" in head:
+                raise InputError(where, "is not a text file (it contains binary data)",
+                                 "give a tap CSV as text")  # fmt: skip
+            if raw_lines[0].startswith(b"\xef\xbb\xbf"):
+                raw_lines[0] = raw_lines[0][3:]
+        lines = [b.decode("latin-1") for b in raw_lines]
+        keep = [
+            i for i, line in enumerate(lines) if line.strip() and not line.lstrip().startswith("#")
+        ]
+        seen_bytes = seen_bytes or any(b.strip() for b in raw_lines)
+        if base + len(lines) >= 2**31:
+            raise InputError(where, "has more than 2^31 lines", "cut the recording around the tap")
+        numbers_ = np.asarray(keep, dtype=np.int32) + np.int32(base + 1)
+        base += len(lines)
+        if header is None and keep:
+            first = lines[keep[0]]
+            header = [h.strip().strip('"').lower() for h in first.split(",")]
+            if tuple(header) != TAP_CSV_HEADER:
+                raise header_error(where, header, TAP_CSV_HEADER)
+            keep, numbers_ = keep[1:], numbers_[1:]
+        if keep:
+            blocks.append(_parse_rows([lines[i] for i in keep], numbers_, where))
+            line_blocks.append(numbers_)
+    if not seen_bytes:
+        raise InputError(where, "the file is empty", "give a tap CSV with a header and data")
+    if header is None:
+        raise InputError(where, "the file has no header or data", "give a tap CSV")
+    if not blocks:
+        raise InputError(where, "the file has a header but no samples", "export the tap again")
+    return np.concatenate(blocks), np.concatenate(line_blocks)
+
+
+def detect_onset(acceleration_m_s2: NDArray[np.float64]) -> int:
+    r"""Index of a tap's onset in a recording: the last quiet sample before its rise.
+
+    The rise is the first sample whose excursion from the initial level
+    :math:`a_0` exceeds :data:`ONSET_RISE_FRACTION` of the largest excursion (and
+    5 noise sd); the onset is the last sample before it within
+    :data:`ONSET_QUIET_SD` noise sd of :math:`a_0`, or the first sample when the
+    signal rises from its start. :math:`a_0` is the median of the samples before
+    the rise (the first sample if there are fewer than 8), and the noise sd
+    :math:`\hat\sigma = 1.4826\,\mathrm{median}|\Delta^2 a| / \sqrt 6` (second
+    differences nearly cancel the smooth oscillation).
+
+    Parameters
+    ----------
+    acceleration_m_s2 : numpy.ndarray
+        The samples [m/s^2].
+
+    Returns
+    -------
+    int
+    """
+    a = np.asarray(acceleration_m_s2, dtype=float)
+    if a.size < 3:
+        return 0
+    noise_sd = 1.4826 * float(np.median(np.abs(np.diff(a, 2)))) / math.sqrt(6.0)
+
+    def rise(level: float) -> int:
+        x = np.abs(a - level)
+        above = np.flatnonzero(x > max(ONSET_RISE_FRACTION * float(x.max()), 5.0 * noise_sd))
+        return int(above[0]) if above.size else 0
+
+    level = float(a[0])
+    k = rise(level)
+    if k >= 8:
+        level = float(np.median(a[:k]))
+        k = rise(level)
+    quiet = np.flatnonzero(np.abs(a[:k] - level) <= ONSET_QUIET_SD * noise_sd)
+    return int(quiet[-1]) if quiet.size else 0
+
+
+def _time_axis(t: NDArray, acc: NDArray, fs_hz: float, tap_duration_s: float):
+    """``t0_s`` of a recording and notes: the file's times, or from a detected onset."""
+    if t[0] <= MAX_ONSET_LAG_S and t[-1] > tap_duration_s:
+        return float(t[0]), ()
+    k = detect_onset(acc)
+    if k == 0:
+        note = (
+            f"the times do not start at the tap's onset (the first is {t[0]:.6g} s): time "
+            "is measured from the first sample, where the signal already rises, and the "
+            "free oscillation taken from tap_duration_s after it"
+        )
+    else:
+        note = (
+            f"the times do not start at the tap's onset (the first is {t[0]:.6g} s): time "
+            f"is measured from the onset detected in the signal at sample {k} "
+            f"({t[k]:.6g} s in the file), and the free oscillation taken from "
+            "tap_duration_s after it"
+        )
+    return -k / fs_hz, (note,)
+
+
+def parse_tap_csv(
+    content: bytes,
+    source: str,
+    *,
+    tap_duration_s: float = DEFAULT_TAP_DURATION_S,
+    check: bool = True,
+) -> Recording:
+    """Parse the bytes of a tap CSV (as :func:`read_tap_csv` reads a file).
+
+    For callers that keep the bytes they analyse (the store hashes and stores
+    them): read once with :func:`read_input_bytes`, then parse.
+    """
+    return _read_tap(io.BytesIO(content), str(source), tap_duration_s, check)
+
+
 def read_tap_csv(
     path: str | os.PathLike[str],
     *,
@@ -363,7 +813,8 @@ def read_tap_csv(
     Parameters
     ----------
     path : str or path-like
-        The tap CSV (see the module docstring for the format).
+        The tap CSV (see the module docstring for the format): a regular file or a
+        pipe with a writer.
     tap_duration_s : float, default 0.015
         Duration of the tap force [s] (the file does not carry it).
     check : bool, default True
@@ -372,65 +823,60 @@ def read_tap_csv(
     Returns
     -------
     Recording
-        With ``fs_hz`` from the mean sampling interval and ``t0_s`` the first time.
+        With ``fs_hz`` from the mean sampling interval and ``t0_s`` the first time;
+        for a file whose times cannot be from the tap's onset, ``t0_s`` from the
+        onset detected in the signal (:func:`detect_onset`) and
+        ``metadata["notes"]`` saying so.
 
     Raises
     ------
     InputError
-        For a missing file, a binary or empty file, a missing or misspelt header,
-        non-numeric, NaN or infinite values (with the line number), time that does
-        not increase or is not uniformly sampled, and (with ``check``) the problems
-        of :func:`check_tap`.
+        For a missing file, a directory, device, socket or idle FIFO, a binary or
+        empty file, a missing or misspelt header, non-numeric, NaN or infinite
+        values (with the line number), time that does not increase or is not
+        uniformly sampled, and (with ``check``) the problems of :func:`check_tap`.
     """
     where = str(path)
-    text = read_text(path, "a tap CSV")
-    lines = data_lines(text)
-    if not lines:
-        raise InputError(where, "the file has no header or data", "give a tap CSV")
-    header = [h.strip().strip('"').lower() for h in lines[0][1].split(",")]
-    if tuple(header) != TAP_CSV_HEADER:
-        raise header_error(where, header, TAP_CSV_HEADER)
-    rows = lines[1:]
-    if not rows:
-        raise InputError(where, "the file has a header but no samples", "export the tap again")
-    t = np.empty(len(rows))
-    a = np.empty(len(rows))
-    for k, (lineno, line) in enumerate(rows):
-        cells = line.split(",")
-        if len(cells) != 2:
-            raise InputError(
-                f"{where} line {lineno}",
-                f"expected 2 comma-separated values, found {len(cells)}",
-                "use a decimal point and one comma between time and acceleration",
-            )
-        t[k] = parse_float(cells[0], where, lineno, "time_s")
-        a[k] = parse_float(cells[1], where, lineno, "acceleration_m_s2")
+    fh, _ = _open_input(path, "a tap CSV")
+    with fh:
+        return _read_tap(fh, where, tap_duration_s, check)
+
+
+def _read_tap(fh, where: str, tap_duration_s: float, check: bool) -> Recording:
+    tap_duration_s = check_duration_s(tap_duration_s)
+    try:
+        table, lines = _tap_table(fh, where)
+    except OSError as exc:
+        raise InputError(where, f"cannot be read ({exc.strerror})", "check the file") from None
+    t, a = table[:, 0], table[:, 1]
     if t.size < 2:
         raise InputError(where, "only one sample", "export the whole tap")
-    dt = np.diff(t)
-    if np.any(dt <= 0):
-        k = int(np.flatnonzero(dt <= 0)[0])
+    with np.errstate(over="ignore", invalid="ignore"):
+        dt = np.diff(t)
+    if np.any(~(dt > 0)):
+        k = int(np.flatnonzero(~(dt > 0))[0])
         raise InputError(
-            f"{where} line {rows[k + 1][0]}",
+            f"{where} line {lines[k + 1]}",
             f"time does not increase ({t[k]:.9g} s followed by {t[k + 1]:.9g} s)",
             "sort the samples by time and remove duplicates",
         )
     dt_mean = (t[-1] - t[0]) / (t.size - 1)
+    if not (math.isfinite(dt_mean) and dt_mean > 0):
+        raise InputError(where, "the times span no finite interval", "give times in seconds")
     dev = np.abs(dt - dt_mean) / dt_mean
     if np.any(dev > SAMPLING_TOLERANCE):
         k = int(np.argmax(dev))
         raise InputError(
-            f"{where} line {rows[k + 1][0]}",
+            f"{where} line {lines[k + 1]}",
             f"time is not uniformly sampled: an interval of {dt[k] * 1e3:.4g} ms against "
             f"a mean of {dt_mean * 1e3:.4g} ms (tolerance {SAMPLING_TOLERANCE:.0%})",
             "export without dropped samples, or resample to a uniform grid",
         )
+    fs_hz = 1.0 / dt_mean
+    t0_s, notes = _time_axis(t, a, fs_hz, tap_duration_s)
+    metadata = {"notes": notes, "file_t0_s": float(t[0])} if notes else {}
     rec = Recording(
-        a,
-        fs_hz=1.0 / dt_mean,
-        t0_s=float(t[0]),
-        tap_duration_s=tap_duration_s,
-        source=where,
+        a, fs_hz=fs_hz, t0_s=t0_s, tap_duration_s=tap_duration_s, source=where, metadata=metadata
     )
     return check_tap(rec) if check else rec
 

@@ -1,17 +1,26 @@
-"""``bayesmuscle state``: Pi_d and Pi_T posteriors from relaxed and tensed multiscans."""
+"""``bayesmuscle state``: Pi_d and Pi_T posteriors from relaxed and tensed multiscans.
+
+Each tap file is read once; files of identical content (SHA-256, as ``db add``
+recognises them) are one tap, listed in the JSON's ``"duplicates"`` and said on
+stderr. Exit status 1 if the analysis did not converge, 2 for bad input.
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
 import warnings
-from pathlib import Path
+from typing import Any
 
 from ..errors import ConvergenceWarning, InputError
-from ..inference.state import MODELS, analyze_state, plot_state, save_state_result
-from ..recording import read_tap_csv
+from ..recording import content_sha256, parse_tap_csv, read_input_bytes
 from ._common import (
+    FIGURE_SUFFIXES,
+    STATE_MODELS,
     add_json,
     add_seed,
+    check_output_file,
+    check_tap_ms,
     example,
     format_table,
     print_json,
@@ -37,7 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--relaxed", nargs="+", required=True, metavar="FILE", help="relaxed taps")
     p.add_argument("--tensed", nargs="+", required=True, metavar="FILE", help="tensed taps")
-    p.add_argument("--model", choices=MODELS, default="joint", help="model (default joint)")
+    p.add_argument("--model", choices=STATE_MODELS, default="joint", help="model (default joint)")
     p.add_argument(
         "--no-loo",
         dest="loo",
@@ -52,23 +61,70 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _read_taps(relaxed: list[str], tensed: list[str], tap_s: float):
+    """Each file read once: Recordings (or the path, for the analysis to reject it).
+
+    Returns the inputs of each state, the ``(duplicate, original)`` pairs left out
+    and the notes of the recordings (e.g. a time axis from the first sample).
+    """
+    seen: dict[str, tuple[str, str]] = {}
+    duplicates: list[tuple[str, str]] = []
+    notes: list[str] = []
+    inputs: dict[str, list[Any]] = {"relaxed": [], "tensed": []}
+    for state, files in (("relaxed", relaxed), ("tensed", tensed)):
+        for path in files:
+            try:
+                content = read_input_bytes(path, "a tap CSV")
+            except InputError:
+                inputs[state].append(path)  # rejected by the analysis with its reason
+                continue
+            sha = content_sha256(content)
+            if sha in seen:
+                first, first_state = seen[sha]
+                if first_state != state:
+                    raise InputError(
+                        path, f"has the same content as the {first_state} tap {first}",
+                        "a tap is relaxed or tensed, not both: give it once",
+                    )  # fmt: skip
+                duplicates.append((path, first))
+                continue
+            seen[sha] = (path, state)
+            try:
+                rec = parse_tap_csv(content, path, tap_duration_s=tap_s, check=False)
+            except InputError:
+                inputs[state].append(path)
+                continue
+            notes += [f"{path}: {n}" for n in rec.metadata.get("notes", ())]
+            inputs[state].append(rec)
+    return inputs, duplicates, notes
+
+
 def run(args: argparse.Namespace) -> int:
-    """Analyse the multiscans and print the result."""
-    if not args.tap_ms > 0:
-        raise InputError("--tap-ms", "the tap duration must be positive", "give e.g. 15")
-    tap_s = args.tap_ms / 1e3
+    """Analyse the multiscans and print the result (1 if not converged)."""
+    tap_s = check_tap_ms(args.tap_ms) / 1e3
+    save = check_output_file(args.save, "--save")
+    check_output_file(args.plot, "--plot", FIGURE_SUFFIXES)
+    inputs, duplicates, notes = _read_taps(args.relaxed, args.tensed, tap_s)
+    from ..inference.state import analyze_state, plot_state, save_state_result
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ConvergenceWarning)
         result = analyze_state(
-            args.relaxed, args.tensed, model=args.model, compare=args.loo,
+            inputs["relaxed"], inputs["tensed"], model=args.model, compare=args.loo,
             tap_duration_s=tap_s, rng=args.seed,
         )  # fmt: skip
-    if args.save:
-        save_state_result(result, Path(args.save))
+    if save is not None:
+        save_state_result(result, save)
     if args.plot:
-        first = [_first_readable(files, tap_s) for files in (args.relaxed, args.tensed)]
+        first = [[r for r in inputs[s] if not isinstance(r, str)][:1] for s in inputs]
         save_figure(plot_state(result, *first, rng=args.seed), args.plot)
     out_dict = result.to_dict()
+    out_dict["duplicates"] = [{"file": d, "same_as": o} for d, o in duplicates]
+    out_dict["notes"] = notes
+    for d, o in duplicates:
+        print(f"note: {d} has the same content as {o}: counted once", file=sys.stderr)
+    for note in notes:
+        print(f"note: {note}", file=sys.stderr)
     if args.json:
         print_json(out_dict)
     else:
@@ -101,14 +157,8 @@ def run(args: argparse.Namespace) -> int:
     for w in caught:
         if not args.json:
             print(f"warning: {w.message}")
-    return 0
-
-
-def _first_readable(files, tap_duration_s: float) -> list:
-    """The first tap file that reads, as a one-element list (for the signal panels)."""
-    for f in files:
-        try:
-            return [read_tap_csv(f, tap_duration_s=tap_duration_s)]
-        except InputError:
-            continue
-    return []
+    if args.save:
+        print(f"wrote {save}", file=sys.stderr)
+    if args.plot:
+        print(f"wrote {args.plot}", file=sys.stderr)
+    return 0 if result.diagnostics.converged else 1

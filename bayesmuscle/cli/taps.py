@@ -18,7 +18,9 @@ SUMMARY is ``{"mean": .., "sd": .., "hdi95": [low, high]}``; a failed file gives
 ``{"file": "...", "error": "..."}``. Device values that could not be computed are
 ``null``. File ``i`` (0-based) is analysed with the ``i``-th child generator of
 ``--seed`` (:func:`bayesmuscle._random.spawn`), so its numbers do not depend on the
-other files.
+other files. An entry may carry ``"notes"``, a list of what was assumed about the
+file (for example a time axis measured from the first sample). The exit status is
+1 if any file failed or did not converge, 2 for a bad argument.
 """
 
 from __future__ import annotations
@@ -31,13 +33,13 @@ from typing import Any
 from .._random import spawn
 from ..device import DEFAULT_PROBE_MASS_KG
 from ..errors import InputError
-from ..inference.sampling import SamplerConfig
-from ..inference.tap import TAP_SAMPLER_CONFIG, analyze_tap
 from ..recording import read_tap_csv
 from ._common import (
     add_json,
     add_progress,
     add_seed,
+    check_finite,
+    check_tap_ms,
     example,
     format_table,
     print_json,
@@ -80,18 +82,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _analyse(path: str, args: argparse.Namespace, rng, config: SamplerConfig) -> dict[str, Any]:
+def _analyse(path: str, args: argparse.Namespace, rng, config) -> dict[str, Any]:
+    from ..inference.tap import analyze_tap
+
     rec = read_tap_csv(path, tap_duration_s=args.tap_ms / 1e3)
     res = analyze_tap(rec, config=config, m_probe_kg=args.probe_mass_kg, pointwise=False, rng=rng)
-    return {"file": path, **res.to_dict()}
+    notes = list(rec.metadata.get("notes", ()))
+    return {"file": path, **res.to_dict(), **({"notes": notes} if notes else {})}
 
 
 def run(args: argparse.Namespace) -> int:
     """Analyse the files; print the JSON array or a table; 1 if any file failed."""
-    if not (args.tap_ms > 0):
-        raise InputError("--tap-ms", "must be positive", "give the tap duration in ms, e.g. 15")
-    if not (args.probe_mass_kg > 0):
-        raise InputError("--probe-mass-kg", "must be positive", "give the probe mass in kg")
+    check_tap_ms(args.tap_ms)
+    check_finite(args.probe_mass_kg, "--probe-mass-kg", positive=True, example="0.039")
+    from ..inference.tap import TAP_SAMPLER_CONFIG
+
     config = dataclasses.replace(TAP_SAMPLER_CONFIG, progress=args.progress)
     rngs = spawn(args.seed, len(args.files))
     entries: list[dict[str, Any]] = []
@@ -103,13 +108,17 @@ def run(args: argparse.Namespace) -> int:
         except Exception as exc:  # one bad file must not stop the others
             entries.append({"file": path, "error": f"{type(exc).__name__}: {exc}"})
     failed = [e for e in entries if "error" in e]
+    unconverged = [e for e in entries if "error" not in e and not e["diagnostics"]["converged"]]
     if args.json:
         print_json(entries)
     else:
         print(_table(entries))
+        for e in entries:
+            for note in e.get("notes", ()):
+                print(f"note: {e['file']}: {note}", file=sys.stderr)
         for e in failed:
             print(f"error: {e['error']}", file=sys.stderr)
-    return 1 if failed else 0
+    return 1 if failed or unconverged else 0
 
 
 def _table(entries: list[dict[str, Any]]) -> str:

@@ -21,6 +21,12 @@ Convergence
     :class:`~bayesmuscle.errors.ConvergenceWarning` is issued and the result's
     ``diagnostics.converged`` is ``False``.
 
+Box bounds
+    A model whose prior is a box (``bounds=(lower, upper)`` given to :func:`sample`)
+    is also not converged when its posterior piles up on a bound
+    (:func:`boundary_pileup`): the data then push the parameter out of the box, and
+    the interval reports the prior's edge, not the data.
+
 Randomness
     emcee's internal ``RandomState`` of each ensemble is seeded from the ``rng``
     generator, and walkers start from draws of it; the global NumPy state is never
@@ -54,6 +60,7 @@ __all__ = [
     "SamplerConfig",
     "Summary",
     "arviz",
+    "boundary_pileup",
     "compute_diagnostics",
     "diagnostics_of",
     "laplace",
@@ -372,6 +379,7 @@ def sample(
     label: str = "mcmc",
     warn: bool = True,
     approximation: tuple[ArrayLike, ArrayLike] | None = None,
+    bounds: tuple[ArrayLike, ArrayLike] | None = None,
 ) -> MCMCResult:
     """Sample a posterior with emcee in independent ensembles and check convergence.
 
@@ -403,6 +411,10 @@ def sample(
     approximation : (array_like, array_like), optional
         ``(mean, cov)`` of a Gaussian approximation of the posterior (for example
         Laplace's at the mode), required by ``config.moves == "independence"``.
+    bounds : (array_like, array_like), optional
+        ``(lower, upper)`` of the prior's box, ``-inf``/``inf`` where a parameter is
+        unbounded: a posterior piling up on one of them (:func:`boundary_pileup`)
+        is not converged.
 
     Returns
     -------
@@ -473,6 +485,10 @@ def sample(
         if diag.converged or target >= cfg.max_steps:
             break
         target = min(2 * target, cfg.max_steps)
+    if bounds is not None:  # after the extensions: a longer chain does not leave a bound
+        pileup = boundary_pileup(chains, bounds, names)
+        if pileup:
+            diag = diag._replace(converged=False, reasons=(*diag.reasons, *pileup))
 
     lps = np.stack([s.get_log_prob() for s, _ in samplers])  # G,S,W
     total = chains.shape[1] * chains.shape[0] * chains.shape[2]
@@ -524,8 +540,68 @@ def _moment_match(warm: NDArray, fallback: tuple[ArrayLike, ArrayLike] | None):
     return x.mean(axis=0), cov
 
 
+#: A posterior piles up on a bound when more than :data:`PILEUP_FRACTION` of its
+#: draws lie within :data:`PILEUP_BAND_SD` posterior sd of it. For a Gaussian
+#: posterior truncated by the bound that happens when its mode is within about
+#: 1.3 sd of the bound (the fraction is about ``0.1 phi(d)``); a half-normal piled
+#: on the bound gives about 0.05, a posterior squeezed onto it nearly 1.
+PILEUP_BAND_SD = 0.1
+PILEUP_FRACTION = 0.02
+
+
+def boundary_pileup(
+    draws: ArrayLike,
+    bounds: tuple[ArrayLike, ArrayLike],
+    names: Sequence[str] | None = None,
+) -> list[str]:
+    r"""Reasons a posterior piles up on its prior box's bounds (empty if it does not).
+
+    For each parameter :math:`j` with a finite bound :math:`b_j`, the share of
+    draws with :math:`|	heta_j - b_j| < 0.1\,\mathrm{sd}(	heta_j)`
+    (:data:`PILEUP_BAND_SD`) must not exceed :data:`PILEUP_FRACTION` (2 %).
+
+    Parameters
+    ----------
+    draws : array_like
+        Shape ``(..., n_dim)``: draws of the sampled parameters.
+    bounds : (array_like, array_like)
+        Lower and upper bounds, shape ``(n_dim,)`` each (``-inf``/``inf`` where
+        unbounded).
+    names : sequence of str, optional
+        Parameter names for the messages.
+
+    Returns
+    -------
+    list of str
+    """
+    x = np.asarray(draws, dtype=float)
+    x = x.reshape(-1, x.shape[-1])
+    d = x.shape[1]
+    lo = np.broadcast_to(np.asarray(bounds[0], dtype=float), (d,))
+    hi = np.broadcast_to(np.asarray(bounds[1], dtype=float), (d,))
+    labels = list(names) if names is not None else [f"parameter {j}" for j in range(d)]
+    sd = np.std(x, axis=0)
+    reasons = []
+    for j in range(d):
+        band = PILEUP_BAND_SD * sd[j]
+        for bound, side in ((lo[j], "lower"), (hi[j], "upper")):
+            if not math.isfinite(bound):
+                continue
+            share = float(np.mean(np.abs(x[:, j] - bound) <= band))
+            if share > PILEUP_FRACTION:
+                reasons.append(
+                    f"the posterior of {labels[j]} piles up on its prior's {side} bound "
+                    f"{bound:.4g} ({share:.0%} of draws within {PILEUP_BAND_SD:g} sd of it)"
+                )
+    return reasons
+
+
 def compute_diagnostics(
-    chains: NDArray[np.float64], config: SamplerConfig | None = None
+    chains: NDArray[np.float64],
+    config: SamplerConfig | None = None,
+    *,
+    bounds: tuple[ArrayLike, ArrayLike] | None = None,
+    names: Sequence[str] | None = None,
 ) -> tuple[Diagnostics, NDArray[np.float64]]:
     """Convergence diagnostics of ensemble chains.
 
@@ -536,6 +612,10 @@ def compute_diagnostics(
         ``get_chain()`` of each independent ensemble, stacked).
     config : SamplerConfig, optional
         Thresholds (defaults of :class:`SamplerConfig`).
+    bounds : (array_like, array_like), optional
+        The prior's box: a pile-up on it is a reason (:func:`boundary_pileup`).
+    names : sequence of str, optional
+        Parameter names for the messages.
 
     Returns
     -------
@@ -579,6 +659,8 @@ def compute_diagnostics(
         reasons.append(f"tail ESS {ess_tail:.0f} < {cfg.min_ess:.0f}")
     if not cfg.iat_factor * iat_max <= S:
         reasons.append(f"{S} steps < {cfg.iat_factor:.0f} x autocorrelation time {iat_max:.1f}")
+    if bounds is not None:
+        reasons += boundary_pileup(chains, bounds, names)
     diag = Diagnostics(ess_bulk, ess_tail, rhat_max, iat_max, int(S), not reasons, tuple(reasons))
     return diag, iat
 

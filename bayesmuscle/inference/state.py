@@ -785,6 +785,7 @@ def _fit(est_r, est_t, model, prior, config, gen):
         rng=gen,
         label=f"state ({model})",
         approximation=(mode, cov) if cfg.moves == "independence" else None,
+        bounds=(spec.lo, spec.hi),
     )
     ll = _pointwise(res.flat(), spec).reshape(*res.samples.shape[:2], -1)
     taps = (*est_r, *est_t)

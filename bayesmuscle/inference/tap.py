@@ -955,7 +955,7 @@ def analyze_tap(
     result = sample(
         log_prob, _initial_factory(lap.theta, lap.cov, prior), names=SAMPLED_NAMES,
         config=cfg, vectorize=True, rng=gen, label=f"tap {where}", warn=warn,
-        approximation=(lap.theta, lap.cov),
+        approximation=(lap.theta, lap.cov), bounds=tuple(prior.log_bounds),
     )  # fmt: skip
     device = lap.device
     idata = _build_idata(result, lap.data, prior, device, gen, pointwise, predictive)

@@ -81,7 +81,9 @@ def check_seed(args: argparse.Namespace) -> None:
     seed = getattr(args, "seed", None)
     if seed is not None and not 0 <= seed <= MAX_SEED:
         raise InputError(
-            "--seed", f"must be an integer from 0 to 2^63 - 1, got {seed}", "give e.g. --seed 0"
+            "--seed",
+            f"must be a non-negative integer below 2^63, got {seed}",
+            "give e.g. --seed 0",
         )
 
 
@@ -137,10 +139,12 @@ def check_finite(
     """A finite number (and positive or non-negative if asked), or an InputError."""
     ok = math.isfinite(value) and (not positive or value > 0) and (not non_negative or value >= 0)
     if not ok:
-        need = "a positive" if positive else "a non-negative" if non_negative else "a finite"
+        need = (
+            "positive finite" if positive else "non-negative finite" if non_negative else "finite"
+        )
         raise InputError(
             option,
-            f"must be {need} finite number, got {value!r}",
+            f"must be a {need} number, got {value!r}",
             f"give e.g. {option} {example}".rstrip(),
         )
     return float(value)

@@ -7,8 +7,9 @@ a Dask cluster, and writes ``RESULTS_DIR/results.csv`` (and ``results.parquet``
 with pyarrow) plus one netCDF posterior and JSON record per analysis under
 ``RESULTS_DIR/analyses/`` (:mod:`bayesmuscle.batch`). Rerunning the same command
 skips what is finished. Exit status: 0 if every analysis succeeded, 1 if any
-failed (each failure is in the table's ``error`` column and listed on stderr), 2
-for a bad manifest or argument.
+failed or did not converge (each failure is in the table's ``error`` column and
+listed on stderr), 2 for a bad manifest or argument. ``--json`` prints the
+summary (:meth:`~bayesmuscle.batch.BatchSummary.to_dict`) with ``"not_converged"``.
 """
 
 from __future__ import annotations
@@ -16,10 +17,18 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..batch import run_batch
-from ..errors import InputError
-from ..inference.state import MODELS
-from ._common import add_progress, add_seed, example
+from ._common import (
+    STATE_MODELS,
+    add_json,
+    add_progress,
+    add_seed,
+    check_output_dir,
+    check_output_file,
+    check_tap_ms,
+    check_workers,
+    example,
+    print_json,
+)
 
 #: Failed analyses listed on stderr (all are in results.csv).
 MAX_LISTED_FAILURES = 20
@@ -71,7 +80,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="also add every analysis to this store (created if missing; sessions must "
         "then be ISO 8601 timestamps)",
     )
-    p.add_argument("--model", choices=MODELS, default="joint", help="model (default joint)")
+    p.add_argument("--model", choices=STATE_MODELS, default="joint", help="model (default joint)")
     p.add_argument(
         "--tap-ms",
         type=float,
@@ -81,17 +90,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_seed(p)
     add_progress(p)
+    add_json(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the batch, print the summary; 1 if any analysis failed."""
-    if not (args.tap_ms > 0):
-        raise InputError("--tap-ms", "must be positive", "give the tap duration in ms, e.g. 15")
+    """Run the batch, print the summary; 1 if any analysis failed or did not converge."""
+    check_tap_ms(args.tap_ms)
+    check_output_dir(args.out, "--out")
+    check_output_file(args.db, "--db")
+    workers = check_workers(args.workers)
+    from ..batch import run_batch
+
     summary = run_batch(
         args.manifest,
         args.out,
-        workers=args.workers,
+        workers=workers,
         scheduler=args.scheduler,
         db=args.db,
         model=args.model,
@@ -99,9 +113,18 @@ def run(args: argparse.Namespace) -> int:
         tap_duration_s=args.tap_ms / 1e3,
         progress=args.progress,
     )
+    unconverged = [
+        " ".join(str(r.get(k) or "") for k in ("subject", "muscle", "side", "session")).strip()
+        for r in summary.records
+        if r.get("converged") is False
+    ]
+    if args.json:
+        print_json({**summary.to_dict(), "not_converged": unconverged})
+        return 1 if summary.n_failed or unconverged else 0
     print(
         f"{summary.n_analyses} analyses: {summary.n_done} done, {summary.n_skipped} skipped, "
-        f"{summary.n_failed} failed ({summary.elapsed_s:.1f} s; {summary.executor})"
+        f"{summary.n_failed} failed, {len(unconverged)} not converged "
+        f"({summary.elapsed_s:.1f} s; {summary.executor})"
     )
     tables = [str(summary.results_csv)]
     if summary.results_parquet is not None:
@@ -112,4 +135,4 @@ def run(args: argparse.Namespace) -> int:
     if len(summary.failures) > MAX_LISTED_FAILURES:
         more = len(summary.failures) - MAX_LISTED_FAILURES
         print(f"... and {more} more failures (column error of results.csv)", file=sys.stderr)
-    return 1 if summary.n_failed else 0
+    return 1 if summary.n_failed or unconverged else 0

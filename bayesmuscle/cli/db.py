@@ -38,17 +38,20 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import sys
 import textwrap
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .. import store
 from ..errors import InputError
-from ..inference.state import MODELS, STATE_SAMPLER_CONFIG, StateResult, analyze_state
 from ._common import (
+    FIGURE_SUFFIXES,
     add_json,
     add_progress,
     add_seed,
+    check_output_file,
+    check_tap_ms,
     example,
     fmt,
     format_table,
@@ -56,9 +59,13 @@ from ._common import (
     save_figure,
     summary_text,
 )
+from ._common import STATE_MODELS as MODELS
 
-#: ``--source`` choices and the store's source names.
-_SOURCES = {"taps": store.SOURCES[0], "device": store.SOURCES[1]}
+if TYPE_CHECKING:
+    from ..inference.state import StateResult
+
+#: ``--source`` choices, each the index of the store's source name in ``store.SOURCES``.
+_SOURCES = {"taps": 0, "device": 1}
 
 
 def _desc(text: str) -> str:
@@ -116,7 +123,7 @@ def _add_source(p: argparse.ArgumentParser, what: str) -> None:
 
 def _source(args: argparse.Namespace) -> str | None:
     """The store's source name of ``--source`` (``None``: every source)."""
-    return _SOURCES[args.source] if args.source else None
+    return store.SOURCES[_SOURCES[args.source]] if args.source else None
 
 
 def _add_muscle(p: argparse.ArgumentParser) -> None:
@@ -204,6 +211,8 @@ def _register_add(dbsub: argparse._SubParsersAction) -> None:
 
 def _analyze(relaxed, tensed, **kwargs) -> StateResult:
     """The state analysis, with unexpected failures reported as input errors."""
+    from ..inference.state import analyze_state
+
     try:
         return analyze_state(relaxed, tensed, **kwargs)
     except InputError:
@@ -217,10 +226,11 @@ def _analyze(relaxed, tensed, **kwargs) -> StateResult:
 
 def run_add(args: argparse.Namespace) -> int:
     """Store and analyse; print the result."""
-    if not (args.tap_ms > 0):
-        raise InputError("--tap-ms", "must be positive", "give the tap duration in ms, e.g. 15")
+    check_tap_ms(args.tap_ms)
     if not (args.relaxed or args.tensed or args.probe):
         raise InputError("db add", "no tap files given", "give --relaxed and --tensed FILEs")
+    from ..inference.state import STATE_SAMPLER_CONFIG
+
     config = dataclasses.replace(STATE_SAMPLER_CONFIG, progress=args.progress)
     res = store.add_session(
         args.db, args.subject, args.muscle, args.session, side=args.side,
@@ -228,16 +238,17 @@ def run_add(args: argparse.Namespace) -> int:
         model=args.model, seed=args.seed, tap_duration_s=args.tap_ms / 1e3,
         config=config, analyze=_analyze,
     )  # fmt: skip
+    unconverged = bool(res.summaries) and not res.summaries["diagnostics"]["converged"]
     if args.json:
         print_json(res.to_dict())
-        return 0
+        return 1 if unconverged else 0
     print(_add_text(res))
     if res.reason:
         print(f"note: not analysed: {res.reason}", file=sys.stderr)
-    elif res.summaries and not res.summaries["diagnostics"]["converged"]:
+    elif unconverged:
         print("warning: the analysis did not converge (stored with converged = false)",
               file=sys.stderr)  # fmt: skip
-    return 0
+    return 1 if unconverged else 0
 
 
 def _muscle_label(subject: str, muscle: str, side: str | None) -> str:
@@ -294,6 +305,7 @@ def _register_history(dbsub: argparse._SubParsersAction) -> None:
 
 def run_history(args: argparse.Namespace) -> int:
     """Print (and plot) a muscle's history."""
+    check_output_file(args.plot, "--plot", FIGURE_SUFFIXES)
     hist = store.history(args.db, args.subject, args.muscle, side=args.side, model=args.model,
                          source=_source(args))  # fmt: skip
     if args.plot:
@@ -339,12 +351,17 @@ def _register_export(dbsub: argparse._SubParsersAction) -> None:
     )
     _add_db(p)
     p.add_argument("out", metavar="OUT.csv", help="the CSV to write")
+    add_json(p)
     p.set_defaults(func=run_export)
 
 
 def run_export(args: argparse.Namespace) -> int:
     """Write the CSV."""
+    check_output_file(args.out, "OUT.csv")
     res = store.export_csv(args.db, args.out)
+    if args.json:
+        print_json({"path": str(res.path), "n_rows": res.n_rows})
+        return 0
     print(f"wrote {res.n_rows} analyses to {res.path}")
     return 0
 
@@ -393,6 +410,9 @@ def _register_compare(dbsub: argparse._SubParsersAction) -> None:
 
 def run_compare(args: argparse.Namespace) -> int:
     """Print the change probabilities."""
+    if not (math.isfinite(args.threshold) and args.threshold >= 0):
+        raise InputError("--threshold", f"must be a finite relative change >= 0, got "
+                         f"{args.threshold!r}", "give e.g. --threshold 0.1")  # fmt: skip
     qs = ("Pi_T", "Pi_d") if args.quantity == "both" else (args.quantity,)
     cmp_ = store.compare_sessions(
         args.db, args.subject, args.muscle, args.from_, args.to, side=args.side,
@@ -461,6 +481,12 @@ def run_fatigue(args: argparse.Namespace) -> int:
     """Fit the fatigue curves to the history."""
     from ..fatigue.posterior import plot_fatigue_fit
     from ..fatigue.series import read_endurance
+
+    check_output_file(args.plot, "--plot", FIGURE_SUFFIXES)
+    if not all(math.isfinite(u) and 0 <= u <= 1 for u in args.activation):
+        raise InputError(
+            "--activation", "efforts must lie in [0, 1]", "give e.g. --activation 1 0"
+        )
 
     endurance = read_endurance(args.endurance) if args.endurance else None
     result = store.fit_history_fatigue(

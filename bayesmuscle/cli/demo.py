@@ -3,18 +3,26 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
-import os
+import sys
 import time
 from pathlib import Path
 
-from ..device import device_parameters
 from ..errors import InputError
-from ..export import analyze_export, shared_alpha_check
-from ..inference.state import analyze_state, plot_state, save_state_result
-from ..plots import new_figure, plot_tension_surface, plot_universal_curve
 from ..recording import atomic_write_text, read_tap_csv
-from ._common import add_seed, example, format_table, jsonable, summary_text
+from ._common import (
+    add_json,
+    add_seed,
+    check_output_dir,
+    check_workers,
+    example,
+    format_table,
+    jsonable,
+    print_json,
+    summary_text,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,15 +42,34 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--workers",
         type=int,
-        default=os.cpu_count() or 1,
-        help="processes for the device-export fits (default: all cores)",
+        default=None,
+        help="processes for the device-export fits (default: all cores; at most the cores)",
     )
     add_seed(p)
+    add_json(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the demo."""
+    """Run the demo (with ``--json``, the tables go to stderr and a summary to stdout)."""
+    if not args.json:
+        return _run(args)
+    with contextlib.redirect_stdout(io.StringIO()) as text:
+        code = _run(args)
+    sys.stderr.write(text.getvalue())
+    out = Path(args.out)
+    print_json({"out": str(out), "files": sorted(str(p) for p in out.iterdir() if p.is_file())})
+    return code
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .._parallel import cores
+    from ..device import device_parameters
+    from ..export import analyze_export, shared_alpha_check
+    from ..inference.state import analyze_state, plot_state, save_state_result
+    from ..plots import plot_tension_surface, plot_universal_curve
+
+    workers = check_workers(args.workers) or cores()
     t0 = time.perf_counter()
     data = Path(args.data)
     example_dir = data / "example"
@@ -54,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
                 "not found",
                 "run from the repository root or give --data pointing to the bundled data",
             )
-    out = Path(args.out)
+    out = check_output_dir(args.out, "--out") or Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
     # 1. the model's figures
@@ -97,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
         pair_by="pattern",
         reference="Prone",
         loaded="Sit.",
-        workers=max(1, args.workers),
+        workers=workers,
         rng=args.seed,
     )
     atomic_write_text(out / "export_conditions.csv", exp.conditions.to_csv(index=False))
@@ -117,6 +144,8 @@ def run(args: argparse.Namespace) -> int:
 
 def _export_figure(pairs):
     """r_alpha and the two readings of Pi_T over the export's pairs."""
+    from ..plots import new_figure
+
     fig = new_figure(width_in=10.0, height_in=4.0)
     ax1, ax2 = fig.subplots(1, 2)
     ax1.hist(pairs["r_alpha_mean"], bins=25, color="C0", alpha=0.8)

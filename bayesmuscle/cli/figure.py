@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
+import math
 
 from ..errors import InputError
-from ..plots import plot_tension_surface, plot_universal_curve
-from ._common import example, save_figure
+from ._common import FIGURE_SUFFIXES, add_json, check_output_file, example, print_json, save_figure
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -38,6 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--beta0", type=float, nargs="+", default=[0.5, 1.0, 1.6], metavar="B",
         help="relaxed decrements for the exact curves (default 0.5 1.0 1.6)",
     )  # fmt: skip
+    add_json(u)
     u.set_defaults(func=run)
     t = figs.add_parser(
         "tension-surface",
@@ -49,20 +49,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     t.add_argument("-o", "--output", required=True, metavar="F.png", help="image file to write")
     t.add_argument("--pi-t", type=float, default=6.0, help="tension complex Pi_T (default 6)")
+    add_json(t)
     t.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Draw the requested figure and write it."""
-    out = Path(args.output)
+    out = check_output_file(args.output, "-o/--output", FIGURE_SUFFIXES)
     if args.figure == "universal-curve":
-        if any(not b > 0 for b in args.beta0):
+        if any(not (b > 0 and math.isfinite(b)) for b in args.beta0):
             raise InputError("--beta0", "decrements must be positive", "give values like 1.0")
+    elif not (args.pi_t >= 0 and math.isfinite(args.pi_t)):
+        raise InputError("--pi-t", "Pi_T must be >= 0 and finite", "give a value like 6")
+    from ..plots import plot_tension_surface, plot_universal_curve
+
+    if args.figure == "universal-curve":
         fig = plot_universal_curve(args.beta0)
     else:
-        if not args.pi_t >= 0:
-            raise InputError("--pi-t", "Pi_T must be >= 0", "give a value like 6")
         fig = plot_tension_surface(args.pi_t)
-    save_figure(fig, out)
-    print(f"wrote {out}")
+    written = save_figure(fig, out)
+    if args.json:
+        print_json({"figure": args.figure, "path": str(written)})
+    else:
+        print(f"wrote {written}")
     return 0

@@ -5,14 +5,26 @@ from __future__ import annotations
 import argparse
 import io
 import math
+import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..errors import InputError
 from ..recording import atomic_write_text, read_tap_csv
-from ..ukf import FilterResult, filter_tap, plot_filter
-from ._common import add_json, example, fmt, print_json, save_figure
+from ._common import (
+    FIGURE_SUFFIXES,
+    add_json,
+    check_output_file,
+    check_tap_ms,
+    example,
+    fmt,
+    print_json,
+    save_figure,
+)
+
+if TYPE_CHECKING:
+    from ..ukf import FilterResult
 
 #: Header of the ``--track`` CSV.
 TRACK_HEADER = ("time_s", "q", "q_sd", "n", "n_sd", "beta", "beta_sd")
@@ -63,12 +75,11 @@ def _track_text(result: FilterResult) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Filter one tap and report."""
-    if not (math.isfinite(args.tap_ms) and args.tap_ms > 0):
-        raise InputError("--tap-ms", f"must be a positive duration, got {args.tap_ms}",
-                         "give the tap duration in milliseconds, e.g. --tap-ms 15")  # fmt: skip
-    for opt, path, suffix in (("--track", args.track, ".csv"), ("--plot", args.plot, ".png")):
-        if path is not None and Path(path).is_dir():
-            raise InputError(opt, f"{path} is a directory", f"give a file name ending {suffix}")
+    check_tap_ms(args.tap_ms)
+    check_output_file(args.track, "--track")
+    check_output_file(args.plot, "--plot", FIGURE_SUFFIXES)
+    from ..ukf import filter_tap, plot_filter
+
     rec = read_tap_csv(args.file, tap_duration_s=args.tap_ms / 1e3)
     result = filter_tap(rec)
     if args.track:
@@ -76,8 +87,13 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         save_figure(plot_filter(result, rec), args.plot)
     status = 1 if result.diverged else 0
+    notes = list(rec.metadata.get("notes", ()))
+    for note in notes:
+        print(f"note: {args.file}: {note}", file=sys.stderr)
     if args.json:
-        print_json({"file": str(args.file), **result.to_dict()})
+        print_json(
+            {"file": str(args.file), **result.to_dict(), **({"notes": notes} if notes else {})}
+        )
         return status
     print(f"file      {args.file}")
     print(f"samples   {result.time_s.size} filtered (from t = {result.time_s[0]:.4f} s)")

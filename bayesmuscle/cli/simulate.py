@@ -1,14 +1,32 @@
-"""``bayesmuscle simulate``: write simulated multiscans as tap CSVs."""
+"""``bayesmuscle simulate``: write simulated multiscans as tap CSVs.
+
+Every simulated tap is checked as the analyses check a tap
+(:func:`~bayesmuscle.recording.check_tap`) before anything is written: settings
+whose taps the package would reject (sampling too slow, too short, NaN noise)
+are refused with exit status 2.
+"""
 
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
+import math
 
 from ..errors import InputError
 from ..model import MuscleState
-from ..simulate import save_multiscan, simulate_muscle
-from ._common import add_seed, example
+from ..recording import MAX_FREQUENCY_HZ, MIN_FREQUENCY_HZ, check_tap
+from ._common import (
+    add_json,
+    add_seed,
+    check_finite,
+    check_output_dir,
+    check_tap_ms,
+    example,
+    print_json,
+)
+
+#: Largest settings ``simulate`` accepts: taps per state, odd modes, recording
+#: length [s] and sampling rate [Hz] (a tap is 0.4 s at 3.2 kHz).
+MAX_TAPS, MAX_MODES, MAX_DURATION_S, MAX_FS_HZ = 1000, 25, 10.0, 200_000.0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -51,17 +69,43 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration-s", type=float, default=0.4, help="recording length [s]")
     p.add_argument("--tap-ms", type=float, default=15.0, help="tap duration [ms]")
     add_seed(p)
+    add_json(p)
     p.set_defaults(func=run)
 
 
+def _check_args(args: argparse.Namespace) -> None:
+    """Every argument, before anything is simulated."""
+    for option, value in (("--pi-d", args.pi_d), ("--pi-t", args.pi_t), ("--f0-hz", args.f0_hz),
+                          ("--r-alpha", args.r_alpha), ("--snr-db", args.snr_db)):  # fmt: skip
+        check_finite(value, option, example="1")
+    check_finite(args.cv_n, "--cv-n", non_negative=True, example="0.03")
+    check_finite(args.cv_omega, "--cv-omega", non_negative=True, example="0.01")
+    if args.layer_time_constant_s is not None:
+        check_finite(args.layer_time_constant_s, "--layer-time-constant-s", positive=True,
+                     example="0.01")  # fmt: skip
+    check_tap_ms(args.tap_ms)
+    for option, value, top in (("--k", args.k, MAX_TAPS), ("--n-modes", args.n_modes, MAX_MODES)):
+        if not 1 <= value <= top:
+            raise InputError(option, f"must be from 1 to {top}, got {value}", "give a count")
+    check_finite(args.duration_s, "--duration-s", positive=True, example="0.4")
+    check_finite(args.fs_hz, "--fs-hz", positive=True, example="3200")
+    if args.duration_s > MAX_DURATION_S or args.fs_hz > MAX_FS_HZ:
+        raise InputError(
+            "--duration-s/--fs-hz", f"at most {MAX_DURATION_S:g} s at {MAX_FS_HZ:g} Hz",
+            "a tap is recorded for about 0.4 s at 3200 Hz",
+        )  # fmt: skip
+
+
 def run(args: argparse.Namespace) -> int:
-    """Simulate and write the taps."""
+    """Simulate, check and write the taps."""
+    _check_args(args)
+    out = check_output_dir(args.out, "--out")
     try:
         state = MuscleState(args.pi_d, args.pi_t, args.f0_hz, args.r_alpha)
     except ValueError as exc:
         raise InputError("arguments", str(exc), "see bayesmuscle simulate --help") from None
-    if args.k < 1 or args.n_modes < 1:
-        raise InputError("--k/--n-modes", "must be at least 1", "give a positive count")
+    from ..simulate import save_multiscan, simulate_muscle
+
     k_rel = args.k if args.state in ("relaxed", "both") else 0
     k_ten = args.k if args.state in ("tensed", "both") else 0
     try:
@@ -71,8 +115,30 @@ def run(args: argparse.Namespace) -> int:
             duration_s=args.duration_s, tap_duration_s=args.tap_ms / 1e3,
             layer_time_constant_s=args.layer_time_constant_s,
         )  # fmt: skip
+    except InputError as exc:
+        raise InputError("arguments", f"the simulated taps are not valid: {exc.problem}",
+                         "see bayesmuscle simulate --help") from None  # fmt: skip
     except ValueError as exc:
         raise InputError("arguments", str(exc), "see bayesmuscle simulate --help") from None
-    paths = save_multiscan(ms, Path(args.out))
-    print(f"wrote {len(paths)} taps and truth.json to {args.out}")
+    for rec in (*ms.relaxed, *ms.tensed):
+        f_hz = float(getattr(getattr(rec.truth, "effective_mode", None), "f_hz", math.nan))
+        if not MIN_FREQUENCY_HZ <= f_hz <= MAX_FREQUENCY_HZ:
+            raise InputError(
+                "arguments", f"{rec.source} would oscillate at {f_hz:.3g} Hz, outside the "
+                f"{MIN_FREQUENCY_HZ:g}-{MAX_FREQUENCY_HZ:g} Hz the analyses admit",
+                "choose --f0-hz and --pi-t so that both states lie in that range",
+            )  # fmt: skip
+        try:
+            check_tap(rec)
+        except InputError as exc:
+            raise InputError(
+                "arguments", f"the analyses would reject these taps ({rec.source}: {exc.problem})",
+                f"change the settings: {exc.fix}",
+            ) from None  # fmt: skip
+    paths = save_multiscan(ms, out)
+    if args.json:
+        print_json({"out": str(out), "files": [str(p) for p in paths],
+                    "truth": str(out / "truth.json")})  # fmt: skip
+    else:
+        print(f"wrote {len(paths)} taps and truth.json to {out}")
     return 0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -13,14 +14,19 @@ import pytest
 
 import bayesmuscle.inference.state as state_module
 from bayesmuscle.cli import main
-from tests.test_batch import FAST, FAST_SETTINGS, HEADER, make_cohort, table
+from tests.test_batch import FAST_SETTINGS, HEADER, make_cohort, table
+
+#: The CLI exits 1 when an analysis does not converge; these short runs are for
+#: speed, so here they do not judge convergence (exit 0 means every analysis ran).
+CLI_SETTINGS = {**FAST_SETTINGS, "min_ess": 0.0, "iat_factor": 0.0, "rhat_max": 1e9}
+FAST = dataclasses.replace(state_module.STATE_SAMPLER_CONFIG, **CLI_SETTINGS)
 
 #: Runs the CLI with the FAST sampler (the batch takes the default settings at call
 #: time and ships them to the workers inside each task).
 DRIVER = (
     "import dataclasses, sys\n"
     "import bayesmuscle.inference.state as s\n"
-    f"s.STATE_SAMPLER_CONFIG = dataclasses.replace(s.STATE_SAMPLER_CONFIG, **{FAST_SETTINGS!r})\n"
+    f"s.STATE_SAMPLER_CONFIG = dataclasses.replace(s.STATE_SAMPLER_CONFIG, **{CLI_SETTINGS!r})\n"
     "from bayesmuscle.cli import main\n"
     "sys.exit(main(sys.argv[1:]))\n"
 )

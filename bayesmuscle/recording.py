@@ -331,7 +331,7 @@ def _longest_run(mask: NDArray[np.bool_]) -> int:
 # ---------------------------------------------------------------------------
 
 #: Bytes read per chunk by the tap reader (its memory besides the samples).
-READ_CHUNK_BYTES = 1 << 22
+READ_CHUNK_BYTES = 1 << 20
 #: Longest excerpt of a file's content an error message quotes [characters].
 EXCERPT_CHARS = 24
 
@@ -524,9 +524,9 @@ def tap_inputs(taps: Any, what: str, allowed: tuple[type, ...] = ()) -> list[Any
                          "pass a list of Recordings or tap CSV paths")  # fmt: skip
     out = list(taps)
     for i, tap in enumerate(out):
-        if not isinstance(tap, Recording | str | os.PathLike | allowed):
+        if not isinstance(tap, (Recording, str, os.PathLike, *allowed)):
             raise InputError(
-                f"{what}[{i}]", f"is a {type(tap).__name__}, not a tap",
+                f"{what}[{i}]", f"is of type {type(tap).__name__}, not a tap",
                 "pass Recordings (bayesmuscle.recording.Recording) or tap CSV paths",
             )  # fmt: skip
     return out
@@ -837,6 +837,7 @@ def read_tap_csv(
         uniformly sampled, and (with ``check``) the problems of :func:`check_tap`.
     """
     where = str(path)
+    tap_duration_s = check_duration_s(tap_duration_s)
     fh, _ = _open_input(path, "a tap CSV")
     with fh:
         return _read_tap(fh, where, tap_duration_s, check)
@@ -863,12 +864,14 @@ def _read_tap(fh, where: str, tap_duration_s: float, check: bool) -> Recording:
     dt_mean = (t[-1] - t[0]) / (t.size - 1)
     if not (math.isfinite(dt_mean) and dt_mean > 0):
         raise InputError(where, "the times span no finite interval", "give times in seconds")
-    dev = np.abs(dt - dt_mean) / dt_mean
-    if np.any(dev > SAMPLING_TOLERANCE):
-        k = int(np.argmax(dev))
+    dev = np.abs(np.subtract(dt, dt_mean, out=dt), out=dt)  # in place: files can be large
+    dev /= dt_mean
+    k = int(np.argmax(dev))
+    if dev[k] > SAMPLING_TOLERANCE:
         raise InputError(
             f"{where} line {lines[k + 1]}",
-            f"time is not uniformly sampled: an interval of {dt[k] * 1e3:.4g} ms against "
+            f"time is not uniformly sampled: an interval of {(t[k + 1] - t[k]) * 1e3:.4g} ms "
+            "against "
             f"a mean of {dt_mean * 1e3:.4g} ms (tolerance {SAMPLING_TOLERANCE:.0%})",
             "export without dropped samples, or resample to a uniform grid",
         )

@@ -84,7 +84,9 @@ from ..recording import (
     MAX_FREQUENCY_HZ,
     MIN_FREQUENCY_HZ,
     Recording,
+    check_duration_s,
     read_tap_csv,
+    tap_inputs,
 )
 from .sampling import (
     Diagnostics,
@@ -615,7 +617,8 @@ def _estimates_from(
 ) -> tuple[list[TapEstimate], list[tuple[str, str]]]:
     """Stage-1 estimates of the usable taps, and ``(name, problem)`` of the others."""
     good, bad = [], []
-    for tap in taps:
+    check_duration_s(tap_duration_s)
+    for tap in tap_inputs(taps, state, (TapEstimate,)):
         if isinstance(tap, TapEstimate):
             good.append(tap)
             continue

@@ -195,6 +195,7 @@ def _register_simulate(actions: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--snr-db", type=float, default=30.0, help="with --taps: tap SNR [dB] (30)")
     add_seed(p)
+    add_json(p)
     p.set_defaults(func=run_simulate)
 
 
@@ -337,5 +338,8 @@ def run_simulate(args: argparse.Namespace) -> int:
              "endurance_log_sd": None if loads is None else args.scatter,
              "seed": args.seed}  # fmt: skip
     atomic_write_text(out / "truth.json", json.dumps(truth, indent=2) + "\n")
+    if args.json:
+        print_json({"files": [str(p) for p in written], "truth": str(out / "truth.json")})
+        return 0
     print(f"wrote {', '.join(str(p) for p in written)} and {out / 'truth.json'}")
     return 0

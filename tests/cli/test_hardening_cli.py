@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import os
@@ -222,3 +223,18 @@ def test_workers_are_capped_at_the_cores():
     assert check_workers(10**6) == cores()
     assert check_workers(None) is None
     assert check_workers(1) == 1
+
+
+def _leaves(parser, path=()):
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        yield " ".join(path), parser
+        return
+    for name, sub in subs[0].choices.items():
+        yield from _leaves(sub, (*path, name))
+
+
+def test_every_command_has_json():
+    missing = [name for name, p in _leaves(build_parser())
+               if "--json" not in {o for a in p._actions for o in a.option_strings}]  # fmt: skip
+    assert missing == []

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import numbers
 
 import numpy as np
@@ -85,6 +84,8 @@ def labelled_seed(base_seed: int, *labels: str) -> int:
     """
     if isinstance(base_seed, bool) or not isinstance(base_seed, numbers.Integral) or base_seed < 0:
         raise ValueError(f"base_seed must be a non-negative integer, got {base_seed!r}")
+    import hashlib  # here: the command line's start-up does not need it
+
     text = "\x1f".join(str(x) for x in labels).encode("utf-8")
     words = np.frombuffer(hashlib.sha256(text).digest(), dtype="<u4").tolist()
     state = np.random.SeedSequence([int(base_seed), *words]).generate_state(1, np.uint64)

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import csv
 import difflib
-import hashlib
 import io
 import math
 import numbers
@@ -461,6 +460,8 @@ def read_input_bytes(path: str | os.PathLike[str], what: str) -> bytes:
 
 def content_sha256(content: bytes) -> str:
     """SHA-256 (hex) of an input's bytes: the identity of a tap file everywhere."""
+    import hashlib  # here: the command line's start-up does not need it
+
     return hashlib.sha256(content).hexdigest()
 
 

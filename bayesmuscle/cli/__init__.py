@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import os
 import sys
 from collections.abc import Sequence
@@ -69,6 +68,8 @@ def error_object(source: str, problem: str, fix: str) -> dict[str, dict[str, str
 
 
 def _print_json_error(source: str, problem: str, fix: str) -> None:
+    import json
+
     sys.stdout.write(json.dumps(error_object(source, problem, fix), indent=2) + "\n")
     sys.stdout.flush()
 

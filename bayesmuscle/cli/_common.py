@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import math
 import os
 import stat
@@ -281,6 +280,8 @@ def _check_parent(folder: Path, option: str) -> None:
 
 def print_json(obj: Any) -> None:
     """Print ``obj`` as JSON (NaN/inf become null) to stdout."""
+    import json
+
     json.dump(jsonable(obj), sys.stdout, indent=2, allow_nan=False)
     sys.stdout.write("\n")
 

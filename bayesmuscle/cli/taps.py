@@ -30,7 +30,6 @@ import dataclasses
 import sys
 from typing import Any
 
-from .._random import spawn
 from ..device import DEFAULT_PROBE_MASS_KG
 from ..errors import InputError
 from ..recording import read_tap_csv
@@ -95,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
     """Analyse the files; print the JSON array or a table; 1 if any file failed."""
     check_tap_ms(args.tap_ms)
     check_finite(args.probe_mass_kg, "--probe-mass-kg", positive=True, example="0.039")
+    from .._random import spawn
     from ..inference.tap import TAP_SAMPLER_CONFIG
 
     config = dataclasses.replace(TAP_SAMPLER_CONFIG, progress=args.progress)

@@ -60,21 +60,25 @@ def test_help_imports_nothing_heavy(argv):
     assert not [m for m in HEAVY if m in modules]
 
 
-def _fastest(*args: str) -> float:
-    best = float("inf")
+def _fastest(*commands: list[str]) -> list[float]:
+    """The fastest of RUNS runs of each command, interleaved so that load hits all alike."""
+    best = [float("inf")] * len(commands)
     for _ in range(RUNS):
-        t0 = time.perf_counter()
-        _python(*args)
-        best = min(best, time.perf_counter() - t0)
+        for i, args in enumerate(commands):
+            t0 = time.perf_counter()
+            _python(*args)
+            best[i] = min(best[i], time.perf_counter() - t0)
     return best
 
 
 @pytest.mark.slow
 def test_help_starts_within_three_numpy_imports():
-    numpy_s = _fastest("-c", "import numpy")
-    for argv in (["--help"], ["taps", "--help"]):
-        cli_s = _fastest("-m", "bayesmuscle", *argv)
-        assert cli_s <= MAX_STARTUP_RATIO * numpy_s, (argv, cli_s, numpy_s)
+    numpy_s, help_s, taps_s = _fastest(
+        ["-c", "import numpy"], ["-m", "bayesmuscle", "--help"],
+        ["-m", "bayesmuscle", "taps", "--help"],
+    )  # fmt: skip
+    assert help_s <= MAX_STARTUP_RATIO * numpy_s, (help_s, numpy_s)
+    assert taps_s <= MAX_STARTUP_RATIO * numpy_s, (taps_s, numpy_s)
 
 
 def test_listed_help_matches_the_subcommands():

@@ -385,8 +385,8 @@ def main() -> None:
         numpy_s, help_s, taps_s = startup()
         print(
             f"start-up (fastest of 5, interleaved): import numpy {numpy_s * 1e3:.0f} ms; "
-            f"bayesmuscle --help {help_s * 1e3:.0f} ms ({help_s / numpy_s:.1f}x); bayesmuscle taps --help "
-            f"{taps_s * 1e3:.0f} ms ({taps_s / numpy_s:.1f}x); target <= 3x"
+            f"bayesmuscle --help {help_s * 1e3:.0f} ms ({help_s / numpy_s:.1f}x); "
+            f"bayesmuscle taps --help {taps_s * 1e3:.0f} ms ({taps_s / numpy_s:.1f}x); target 3x"
         )
         print(memory())
 

@@ -85,10 +85,10 @@ CLIP_RUN_S = 0.002
 #: whose times start later holds absolute timestamps (its free oscillation has
 #: died out by then: the slowest admitted tap decays over about 0.1 s).
 MAX_ONSET_LAG_S = 0.1
-#: Largest acceleration magnitude a recording may hold [m/s^2] (1e5 g, far beyond
-#: any accelerometer's range; larger values are a unit or scaling error and would
-#: overflow the analyses' sums of squares).
-MAX_ABS_ACCELERATION_M_S2 = 1e6
+#: Largest acceleration magnitude a recording may hold [m/s^2] (1e8 g, far beyond
+#: any accelerometer's range, so a spike may still be found by the analyses; larger
+#: values are a unit or scaling error and would overflow the sums of squares).
+MAX_ABS_ACCELERATION_M_S2 = 1e9
 #: Onset detection: the rise of the tap is where the signal first leaves its
 #: initial level by this fraction of its largest excursion ...
 ONSET_RISE_FRACTION = 0.1

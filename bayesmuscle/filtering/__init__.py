@@ -22,7 +22,15 @@ dimensionless time, with the state :math:`(q, q', n, \ln T_*, c)` and ``n`` and
 ``bayesmuscle.ukf`` re-exports the same names.
 """
 
-from .api import filter_tap, fit_noise, initial_state, log_likelihood
+from .api import (
+    MAX_FILTER_FS_HZ,
+    MAX_FILTER_SAMPLES,
+    filter_tap,
+    fit_noise,
+    initial_state,
+    log_likelihood,
+    prepare_recording,
+)
 from .plot import plot_filter
 from .reference import reference_filterpy
 from .types import (
@@ -39,6 +47,8 @@ from .types import (
 )
 
 __all__ = [
+    "MAX_FILTER_FS_HZ",
+    "MAX_FILTER_SAMPLES",
     "STATE_NAMES",
     "W2_MIN",
     "Estimate",
@@ -54,5 +64,6 @@ __all__ = [
     "initial_state",
     "log_likelihood",
     "plot_filter",
+    "prepare_recording",
     "reference_filterpy",
 ]

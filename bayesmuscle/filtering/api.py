@@ -18,6 +18,17 @@ raises the log-likelihood by more than 2. The floor is ``1e-5`` s^-1/2 (a drift 
 constant-damping data the filter is then the constant-parameter fit, and on taps
 whose damping changes the fitted ``sigma_n`` sets how fast ``n(tau)`` may follow.
 
+Sampling rate and length
+------------------------
+The filter is designed and validated at the device's 3200 Hz. A recording sampled
+faster than :data:`MAX_FILTER_FS_HZ` is decimated first by the integer factor
+:math:`q = \lfloor f_s / 3200 \rfloor` (a polyphase anti-alias FIR,
+:func:`scipy.signal.resample_poly`, so the oscillation keeps its phase), and at most
+:data:`MAX_FILTER_SAMPLES` samples after the tap force are filtered: the free
+oscillation of the admitted taps has decayed by then, and the work stays bounded
+(a 100,000-sample recording at 20 kHz costs what a device's tap costs). Both are
+said in :attr:`FilterResult.notes`.
+
 Initialisation
 --------------
 The filter starts at the first sample after the tap force
@@ -45,7 +56,7 @@ from scipy.optimize import minimize
 from ..device import device_parameters
 from ..errors import ConvergenceWarning, InputError
 from ..model import n_from_beta
-from ..recording import Recording, check_tap
+from ..recording import DEFAULT_FS_HZ, Recording, check_tap
 from .forward import _Forward, _forward_fast, _innovations_fast
 from .smoother import _smooth, _sym, _tracks, _valid_length
 from .types import (
@@ -60,13 +71,55 @@ from .types import (
     UKFNoise,
 )
 
-__all__ = ["filter_tap", "fit_noise", "initial_state", "log_likelihood"]
+__all__ = [
+    "MAX_FILTER_FS_HZ",
+    "MAX_FILTER_SAMPLES",
+    "filter_tap",
+    "fit_noise",
+    "initial_state",
+    "log_likelihood",
+    "prepare_recording",
+]
+
+#: Recordings sampled faster [Hz] are decimated to about the device's 3200 Hz.
+MAX_FILTER_FS_HZ = 2.0 * DEFAULT_FS_HZ
+#: Largest number of samples filtered after the tap force (0.64 s at 3200 Hz).
+MAX_FILTER_SAMPLES = 2048
+
+
+def prepare_recording(recording: Recording) -> tuple[Recording, tuple[str, ...]]:
+    r"""The recording the filter runs on, and what was done to it (module docstring).
+
+    Decimated by :math:`q = \lfloor f_s / 3200 \rfloor` when
+    :math:`f_s >` :data:`MAX_FILTER_FS_HZ`, then cut to
+    :data:`MAX_FILTER_SAMPLES` samples after the tap force. A recording within both
+    limits is returned as it is, so preparing twice changes nothing.
+    """
+    rec, notes = recording, []
+    if rec.fs_hz > MAX_FILTER_FS_HZ:
+        from scipy.signal import resample_poly
+
+        q = int(rec.fs_hz // DEFAULT_FS_HZ)
+        acc = resample_poly(rec.acceleration_m_s2, 1, q, padtype="line")
+        rec = rec.replace(acceleration_m_s2=acc, fs_hz=rec.fs_hz / q)
+        notes.append(
+            f"decimated by {q} from {recording.fs_hz:.6g} Hz to {rec.fs_hz:.6g} Hz "
+            "(anti-alias FIR) before filtering"
+        )
+    end = rec.free_start_index + MAX_FILTER_SAMPLES
+    if rec.n_samples > end:
+        rec = rec.replace(acceleration_m_s2=rec.acceleration_m_s2[:end])
+        notes.append(
+            f"filtered the first {MAX_FILTER_SAMPLES} samples after the tap force "
+            f"({MAX_FILTER_SAMPLES / rec.fs_hz:.3g} s); the rest of the recording is not used"
+        )
+    return rec, tuple(notes)
 
 
 def _check_recording(recording: Any) -> Recording:
     if not isinstance(recording, Recording):
         raise TypeError(f"recording must be a Recording, got {type(recording).__name__}")
-    return check_tap(recording)
+    return check_tap(prepare_recording(recording)[0])
 
 
 def _robust_noise_sd(acc: NDArray) -> float:
@@ -386,6 +439,7 @@ def filter_tap(
         For a recording that cannot be analysed as a tap.
     """
     config = config or UKFConfig()
+    notes = prepare_recording(recording)[1] if isinstance(recording, Recording) else ()
     rec, init, z, _, P0 = _data(recording, config, initial)
     if noise is not None and not isinstance(noise, UKFNoise):
         raise TypeError("noise must be a UKFNoise")
@@ -417,7 +471,7 @@ def filter_tap(
         x_new.setflags(write=False)
         P_new.setflags(write=False)
         run = run._replace(x0=x_new, P0=P_new)
-    return _result(rec, run, z, fw, n_valid, xs, Ps, use, fit, config)
+    return _result(rec, run, z, fw, n_valid, xs, Ps, use, fit, config)._replace(notes=notes)
 
 
 def _result(rec, init, z, fw, n_valid, xs, Ps, noise, fit, config) -> FilterResult:

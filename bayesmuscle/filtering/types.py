@@ -309,6 +309,9 @@ class FilterResult(NamedTuple):
         Whether the filter broke down or met an impossible innovation.
     reason : str
         Why it diverged (empty otherwise).
+    notes : tuple of str
+        What was done to the recording before filtering (decimated from a high
+        sampling rate, the free oscillation cut to a bounded length), else empty.
     """
 
     time_s: NDArray[np.float64]
@@ -329,16 +332,23 @@ class FilterResult(NamedTuple):
     repairs: int
     diverged: bool
     reason: str
+    notes: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON summary ``{"n", "beta", "f_hz", "nis_mean", "diverged"}``."""
-        return {
+        """The JSON summary ``{"n", "beta", "f_hz", "nis_mean", "diverged"}``.
+
+        Also ``"notes"`` when the recording was decimated or cut.
+        """
+        out = {
             "n": self.n.to_dict(),
             "beta": self.beta.to_dict(),
             "f_hz": self.f_hz.to_dict(),
             "nis_mean": self.nis_mean,
             "diverged": self.diverged,
         }
+        if self.notes:
+            out["notes"] = list(self.notes)
+        return out
 
 
 class NoiseFit(NamedTuple):

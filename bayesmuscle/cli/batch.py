@@ -80,7 +80,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="also add every analysis to this store (created if missing; sessions must "
         "then be ISO 8601 timestamps)",
     )
-    p.add_argument("--model", choices=STATE_MODELS, default="joint", help="model (default joint)")
+    p.add_argument(
+        "--model",
+        choices=STATE_MODELS,
+        default="joint",
+        metavar="MODEL",
+        help="state model: %(choices)s (default joint)",
+    )
     p.add_argument(
         "--tap-ms",
         type=float,

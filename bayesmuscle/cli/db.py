@@ -197,7 +197,13 @@ def _register_add(dbsub: argparse._SubParsersAction) -> None:
         "--probe", nargs="+", default=[], metavar="FILE",
         help="probe tap CSVs (stored, not analysed)",
     )  # fmt: skip
-    p.add_argument("--model", choices=MODELS, default="joint", help="state model (joint)")
+    p.add_argument(
+        "--model",
+        choices=MODELS,
+        default="joint",
+        metavar="MODEL",
+        help="state model: %(choices)s (default joint)",
+    )
     p.add_argument("--notes", default=None, metavar="TEXT", help="notes of the session")
     p.add_argument(
         "--tap-ms", type=float, default=15.0, metavar="MS",
@@ -294,8 +300,9 @@ def _register_history(dbsub: argparse._SubParsersAction) -> None:
     _add_db(p)
     _add_muscle(p)
     p.add_argument(
-        "--model", choices=MODELS, default=None,
-        help="use the analyses of this model (default: the latest of each session)",
+        "--model", choices=MODELS, default=None, metavar="MODEL",
+        help="use the analyses of this model, %(choices)s (default: the latest of each "
+        "session)",
     )  # fmt: skip
     _add_source(p, "only")
     p.add_argument("--plot", default=None, metavar="OUT.png", help="also draw the history")
@@ -399,8 +406,9 @@ def _register_compare(dbsub: argparse._SubParsersAction) -> None:
         help="what to compare (default both)",
     )  # fmt: skip
     p.add_argument(
-        "--model", choices=MODELS, default=None,
-        help="compare analyses of this model (default: that of A's latest analysis)",
+        "--model", choices=MODELS, default=None, metavar="MODEL",
+        help="compare analyses of this model, %(choices)s (default: that of A's latest "
+        "analysis)",
     )  # fmt: skip
     _add_source(p, "compare")
     add_seed(p)
@@ -469,7 +477,13 @@ def _register_fatigue(dbsub: argparse._SubParsersAction) -> None:
         help="effort (0..1) from each analysed session until the next, in session order",
     )  # fmt: skip
     p.add_argument("--endurance", metavar="ENDURANCE.csv", help="fresh holds to failure")
-    p.add_argument("--model", choices=MODELS, default=None, help="analyses of this model")
+    p.add_argument(
+        "--model",
+        choices=MODELS,
+        default=None,
+        metavar="MODEL",
+        help="analyses of this model: %(choices)s",
+    )
     _add_source(p, "use only")
     p.add_argument("--plot", default=None, metavar="OUT.png", help="draw the fit")
     add_seed(p)

@@ -46,7 +46,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--relaxed", nargs="+", required=True, metavar="FILE", help="relaxed taps")
     p.add_argument("--tensed", nargs="+", required=True, metavar="FILE", help="tensed taps")
-    p.add_argument("--model", choices=STATE_MODELS, default="joint", help="model (default joint)")
+    p.add_argument(
+        "--model",
+        choices=STATE_MODELS,
+        default="joint",
+        metavar="MODEL",
+        help="state model: %(choices)s (default joint)",
+    )
     p.add_argument(
         "--no-loo",
         dest="loo",

@@ -906,12 +906,14 @@ def _fd_derivatives(log_prob: LogProb, x: NDArray, h: NDArray) -> tuple[float, N
         warnings.simplefilter("ignore", RuntimeWarning)
         f = np.asarray(log_prob(np.array(pts)), dtype=float).ravel()
     f0, fp, fm = f[0], f[1 : d + 1], f[d + 1 : 2 * d + 1]
-    g = (fp - fm) / (2 * h)
-    H = np.diag((fp - 2 * f0 + fm) / h**2)
-    k = 2 * d + 1
-    for i, j in pairs:
-        H[i, j] = H[j, i] = (f[k] - f[k + 1] - f[k + 2] + f[k + 3]) / (4 * h[i] * h[j])
-        k += 4
+    # a point outside the support (-inf) makes a difference NaN: laplace() checks it
+    with np.errstate(invalid="ignore", over="ignore"):
+        g = (fp - fm) / (2 * h)
+        H = np.diag((fp - 2 * f0 + fm) / h**2)
+        k = 2 * d + 1
+        for i, j in pairs:
+            H[i, j] = H[j, i] = (f[k] - f[k + 1] - f[k + 2] + f[k + 3]) / (4 * h[i] * h[j])
+            k += 4
     return float(f0), g, H
 
 

@@ -31,48 +31,85 @@ One module per job (imports point down the list):
 Every public name is importable from ``bayesmuscle.store``.
 """
 
-from ..inference.compare import Change, change_probability
-from .compare import Comparison, compare_sessions
-from .connection import (
-    _TABLES,
-    BUSY_TIMEOUT_S,
-    StoreInfo,
-    init_store,
-    posteriors_dir,
-    store_info,
+#: Where each public name lives (imported on first use, so that opening a store
+#: for ``db init`` does not import the analyses: see :func:`__getattr__`).
+_NAMES = {
+    "Change": "..inference.compare",
+    "change_probability": "..inference.compare",
+    "Comparison": ".compare",
+    "compare_sessions": ".compare",
+    "_TABLES": ".connection",
+    "BUSY_TIMEOUT_S": ".connection",
+    "StoreInfo": ".connection",
+    "init_store": ".connection",
+    "posteriors_dir": ".connection",
+    "store_info": ".connection",
+    "EXPORT_COLUMNS": ".csv_export",
+    "ExportResult": ".csv_export",
+    "export_csv": ".csv_export",
+    "ExportStoreResult": ".device",
+    "StoredPair": ".device",
+    "export_muscle_name": ".device",
+    "store_export": ".device",
+    "HistorySeries": ".fatigue",
+    "fit_history_fatigue": ".fatigue",
+    "history_series": ".fatigue",
+    "parse_session_time": ".names",
+    "plot_history": ".plot",
+    "History": ".queries",
+    "HistoryRow": ".queries",
+    "StoreCheck": ".queries",
+    "check_store": ".queries",
+    "history": ".queries",
+    "load_analysis": ".queries",
+    "load_draws": ".queries",
+    "_MIGRATIONS": ".schema",
+    "_SCHEMA_V1": ".schema",
+    "APPLICATION_ID": ".schema",
+    "SCHEMA_VERSION": ".schema",
+    "SOURCES": ".schema",
+    "STATES": ".schema",
+    "_tap_set_hash": ".schema",
+    "MAX_ADD_ATTEMPTS": ".sessions",
+    "MIN_TAPS_PER_STATE": ".sessions",
+    "AddResult": ".sessions",
+    "TapFile": ".sessions",
+    "add_session": ".sessions",
+    "read_tap_file": ".sessions",
+    "store_analysis": ".sessions",
+}
+#: The submodules, also importable as attributes (``store.sessions``).
+_MODULES = (
+    "compare",
+    "connection",
+    "csv_export",
+    "device",
+    "fatigue",
+    "names",
+    "plot",
+    "queries",
+    "schema",
+    "sessions",
 )
-from .csv_export import EXPORT_COLUMNS, ExportResult, export_csv
-from .device import ExportStoreResult, StoredPair, export_muscle_name, store_export
-from .fatigue import HistorySeries, fit_history_fatigue, history_series
-from .names import parse_session_time
-from .plot import plot_history
-from .queries import (
-    History,
-    HistoryRow,
-    StoreCheck,
-    check_store,
-    history,
-    load_analysis,
-    load_draws,
-)
-from .schema import (
-    _MIGRATIONS,
-    _SCHEMA_V1,
-    APPLICATION_ID,
-    SCHEMA_VERSION,
-    SOURCES,
-    STATES,
-    _tap_set_hash,
-)
-from .sessions import (
-    MAX_ADD_ATTEMPTS,
-    MIN_TAPS_PER_STATE,
-    AddResult,
-    TapFile,
-    add_session,
-    read_tap_file,
-    store_analysis,
-)
+
+
+def __getattr__(name: str):
+    """A public name (or a submodule) of the store, imported on first use (PEP 562).
+
+    Not cached here, so a name always is the submodule's current one.
+    """
+    import importlib
+
+    if name in _MODULES:
+        return importlib.import_module(f".{name}", __name__)
+    if name not in _NAMES:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(_NAMES[name], __name__), name)
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_NAMES, *_MODULES])
+
 
 __all__ = [
     "APPLICATION_ID",

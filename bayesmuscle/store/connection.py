@@ -31,13 +31,27 @@ import uuid
 from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from .._version import __version__
 from ..errors import InputError
-from ..inference.state import StateResult, save_state_result
 from . import schema as _schema
 from .schema import _SCHEMA_V1, APPLICATION_ID, _apply_migrations
+
+if TYPE_CHECKING:
+    from ..inference.state import StateResult
+
+
+def save_state_result(result: StateResult, path: str | os.PathLike[str]) -> Path:
+    """:func:`bayesmuscle.inference.state.save_state_result`, imported when first used.
+
+    Opening or creating a store must not import the analyses (``db init`` starts at
+    once).
+    """
+    from ..inference.state import save_state_result as save
+
+    return save(result, path)
+
 
 __all__ = ["BUSY_TIMEOUT_S", "StoreInfo", "init_store", "posteriors_dir", "store_info"]
 

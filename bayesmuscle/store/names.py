@@ -23,7 +23,6 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..inference.state import MODELS
 from .connection import _now
 
 __all__ = ["parse_session_time"]
@@ -32,6 +31,8 @@ _SIDES = {"l": "L", "left": "L", "r": "R", "right": "R"}
 
 
 def _check_model(model: str | None, *, allow_none: bool = False) -> None:
+    from ..inference.state import MODELS  # here: opening a store needs no analysis code
+
     if not (model is None and allow_none) and model not in MODELS:
         raise InputError("model", f"{model!r} is not a model", f"give one of {', '.join(MODELS)}")
 

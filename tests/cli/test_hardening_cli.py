@@ -53,9 +53,11 @@ def _imported(argv: list[str]) -> set[str]:
     return set(res.stderr.split("\n"))
 
 
-@pytest.mark.parametrize("argv", [["--help"], ["taps", "--help"], ["state", "--help"]])
-def test_help_imports_nothing_heavy(argv):
-    modules = _imported(argv)
+@pytest.mark.parametrize(
+    "argv", [["--help"], ["taps", "--help"], ["state", "--help"], ["db", "init", "{tmp}"]]
+)
+def test_start_up_imports_nothing_heavy(argv, tmp_path):
+    modules = _imported([a.format(tmp=tmp_path / "new.db") for a in argv])
     assert "bayesmuscle.cli" in modules
     assert not [m for m in HEAVY if m in modules]
 

@@ -130,9 +130,18 @@ def _add_muscle(p: argparse.ArgumentParser) -> None:
     p.add_argument("--subject", required=True, metavar="S", help="subject name or code")
     p.add_argument("--muscle", required=True, metavar="M", help="muscle name")
     p.add_argument(
-        "--side", choices=("L", "R"), default=None,
-        help="side of the muscle (leave out for a muscle without a side, or its only side)",
+        "--side", type=_side_arg, default=None, metavar="L|R",
+        help="side of the muscle, L or R (left/right also read); leave out for a muscle "
+        "without a side, or its only side",
     )  # fmt: skip
+
+
+def _side_arg(text: str) -> str:
+    """``--side``: the store's one spelling (``L``/``R``; left, right, l, r read as them)."""
+    try:
+        return store.normalize_side(text) or ""
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(exc.problem) from None
 
 
 def _register_init(dbsub: argparse._SubParsersAction) -> None:
@@ -528,23 +537,35 @@ def _register_check(dbsub: argparse._SubParsersAction) -> None:
         help="check the database and its posterior files",
         description=(
             "Run SQLite's integrity and foreign-key checks and look for posterior "
-            "files that are missing or that no analysis refers to. Exit status 1 if "
+            "files that are missing or that no analysis refers to, empty stored taps, "
+            "and pending posteriors left by a killed add. With --repair, those stale "
+            "pending files are removed (nothing else is ever removed). Exit status 1 if "
             "something is wrong."
         ),
-        epilog="bayesmuscle db check --db cohort.sqlite",
+        epilog="bayesmuscle db check --db cohort.sqlite --repair",
     )
     _add_db(p)
+    p.add_argument(
+        "--repair", action="store_true",
+        help="remove stale .pending-* files left by killed adds",
+    )  # fmt: skip
     add_json(p)
     p.set_defaults(func=run_check)
 
 
 def run_check(args: argparse.Namespace) -> int:
     """Check the store."""
-    res = store.check_store(args.db)
+    res = store.check_store(args.db, repair=args.repair)
     if args.json:
         print_json(res.to_dict())
     else:
         print(f"integrity: {res.integrity}; foreign-key errors: {res.foreign_key_errors}")
         print(f"missing posterior files: {', '.join(res.missing_posteriors) or 'none'}")
         print(f"unreferenced files: {', '.join(res.unreferenced_files) or 'none'}")
+        print(f"empty stored taps: {', '.join(res.empty_taps) or 'none'}")
+        stale = [f for f in res.stale_pending if f not in res.removed]
+        print(f"stale pending files: {', '.join(stale) or 'none'}"
+              + ("" if not stale else " (remove them with --repair)"))  # fmt: skip
+        if res.removed:
+            print(f"removed: {', '.join(res.removed)}")
     return 0 if res.ok else 1

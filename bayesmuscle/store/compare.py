@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import os
 from collections.abc import Sequence
+from datetime import datetime
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -106,6 +107,12 @@ class Comparison(NamedTuple):
         return out
 
 
+def _instant_equal(stored: str, when: datetime) -> bool:
+    """Whether a stored aware timestamp is the aware instant ``when``."""
+    other = datetime.fromisoformat(stored)
+    return when.tzinfo is not None and other.tzinfo is not None and other == when
+
+
 def _resolve_session(
     conn, sid: int, mid: int, text: str, what: str, source: str | None = None
 ) -> tuple[int, str]:
@@ -121,8 +128,8 @@ def _resolve_session(
     rows = list(dict.fromkeys(map(tuple, rows)))
     query = str(text).strip()
     with contextlib.suppress(InputError):
-        canonical, _ = parse_session_time(query)
-        exact = [r for r in rows if r[1] == canonical]
+        canonical, when = parse_session_time(query)
+        exact = [r for r in rows if r[1] == canonical or _instant_equal(r[1], when)]
         if exact:
             return int(exact[0][0]), exact[0][1]
     prefix = query.replace(" ", "T", 1)

@@ -81,6 +81,57 @@ def posteriors_dir(db: str | os.PathLike[str]) -> Path:
     return p.parent / f"{p.stem}_posteriors"
 
 
+def posterior_file(db: str | os.PathLike[str], stored: str) -> Path:
+    """The file of a stored posterior path, in the store's *current* posteriors folder.
+
+    Rows hold ``<stem>_posteriors/<file>``; only ``<file>`` is used, so a store
+    renamed together with its folder (``a.db`` and ``a_posteriors`` to ``b.db`` and
+    ``b_posteriors``) keeps every posterior.
+    """
+    return posteriors_dir(db) / Path(str(stored).replace("\\", "/")).name
+
+
+#: Prefix of a posterior being written by an add (renamed into place at commit).
+PENDING_PREFIX = ".pending-"
+#: A pending file older than this [s] is stale whatever wrote it: no add runs that long.
+STALE_PENDING_S = 24 * 3600.0
+
+
+def _pending_name() -> str:
+    """``.pending-<uuid>-<pid>-<host>.nc``: who writes it, to tell a dead add's file."""
+    import socket
+
+    return f"{PENDING_PREFIX}{uuid.uuid4().hex}-{os.getpid()}-{socket.gethostname()}.nc"
+
+
+def pending_is_stale(file: Path, now_s: float | None = None) -> bool:
+    """Whether a ``.pending-*`` file was left by an add that no longer runs.
+
+    Stale when its writer ran on this host and its process is gone, or when it is
+    older than :data:`STALE_PENDING_S` (files of older versions carry no writer).
+    """
+    import socket
+    import time
+
+    now_s = time.time() if now_s is None else now_s
+    try:
+        age_s = now_s - file.stat().st_mtime
+    except FileNotFoundError:
+        return False
+    if age_s > STALE_PENDING_S:
+        return True
+    parts = file.name[len(PENDING_PREFIX) : -len(".nc")].split("-", 2)
+    if len(parts) != 3 or not parts[1].isdigit() or parts[2] != socket.gethostname():
+        return False
+    try:
+        os.kill(int(parts[1]), 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:  # alive, another user's
+        return False
+    return False
+
+
 @contextlib.contextmanager
 def _connect(path: Path, *, create: bool = False) -> Iterator[sqlite3.Connection]:
     """A connection in autocommit mode (transactions are explicit), foreign keys on."""
@@ -346,7 +397,7 @@ def _unlink(path: Path | None) -> None:
 def _write_pending(folder: Path, result: StateResult) -> Path:
     """Save ``result`` as ``<folder>/.pending-<uuid>.nc`` (removed again if that fails)."""
     folder.mkdir(exist_ok=True)
-    pending = folder / f".pending-{uuid.uuid4().hex}.nc"
+    pending = folder / _pending_name()
     try:
         save_state_result(result, pending)
     except BaseException:
@@ -365,6 +416,6 @@ def _place_posterior(
     """
     rel = f"{folder.name}/{stem}_{analysis_id:06d}.nc"
     conn.execute(f"UPDATE {table} SET posterior_path = ? WHERE id = ?", (rel, analysis_id))
-    final = path.parent / rel
+    final = posterior_file(path, rel)
     os.replace(pending, final)
     return final

@@ -50,6 +50,7 @@ from .connection import (
     _transaction,
     _unlink,
     _write_pending,
+    posterior_file,
     posteriors_dir,
 )
 from .names import (
@@ -477,7 +478,7 @@ def store_export(
                             status,
                             analysis_id,
                             bool(conv),
-                            path.parent / rel,
+                            posterior_file(path, rel),
                         )
                     )
             added = sum(r.status == "added" for r in rows)

@@ -6,16 +6,24 @@ given the same way (:func:`_name`, :func:`_side`, :func:`parse_session_time`,
 "did you mean" hint (:func:`_subject_id`, :func:`_muscle_id`), and creates the rows
 of a new subject, muscle or session (:func:`_get_or_create`).
 
-Session timestamps are parsed with :meth:`datetime.datetime.fromisoformat` and
-stored in its canonical ``isoformat()`` form, so ``2024-05-01T09:30`` and
-``2024-05-01 09:30:00`` are the same session; they sort in UTC
-(:func:`_time_key`).
+Identity
+    Names are stripped and normalised to Unicode NFC, so "José" typed with a
+    combining accent (NFD) is the same subject as "José" typed precomposed. Sides
+    have one spelling, ``L`` or ``R`` (``l``, ``left``, ``r``, ``right`` are read as
+    those; :func:`normalize_side`). Session timestamps are parsed with
+    :meth:`datetime.datetime.fromisoformat` and stored in its canonical
+    ``isoformat()`` form, so ``2024-05-01T09:30`` and ``2024-05-01 09:30:00`` are the
+    same session; a timestamp with a UTC offset is an instant, stored in UTC, so
+    ``09:30+02:00`` and ``07:30Z`` are one session (stores written before kept the
+    offset as given: :func:`_same_instant` finds those). Times sort in UTC
+    (:func:`_time_key`).
 """
 
 from __future__ import annotations
 
 import difflib
 import sqlite3
+import unicodedata
 from collections.abc import Sequence
 from datetime import UTC, datetime
 from typing import Any
@@ -23,9 +31,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..recording import excerpt
 from .connection import _now
 
-__all__ = ["parse_session_time"]
+__all__ = ["normalize_name", "normalize_side", "parse_session_time"]
 
 _SIDES = {"l": "L", "left": "L", "r": "R", "right": "R"}
 
@@ -37,17 +46,35 @@ def _check_model(model: str | None, *, allow_none: bool = False) -> None:
         raise InputError("model", f"{model!r} is not a model", f"give one of {', '.join(MODELS)}")
 
 
+#: Seeds are stored as SQLite integers: signed 64-bit.
+MAX_SEED = 2**63 - 1
+
+
 def _check_seed(seed: Any) -> int | None:
-    """A seed as a Python ``int`` (``None`` stays ``None``: an unseeded run)."""
+    """A seed as a Python ``int`` in ``[0, 2^63)`` (``None`` stays ``None``: unseeded)."""
     if seed is None:
         return None
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise InputError("seed", f"{seed!r} is not a non-negative integer", "give e.g. 0")
+    if seed > MAX_SEED:
+        raise InputError("seed", f"{seed} does not fit the store's 64-bit integers",
+                         "give a seed below 2^63")  # fmt: skip
     return int(seed)
 
 
+def normalize_name(value: Any, what: str = "name") -> str:
+    """A subject's or muscle's name as stored: stripped, Unicode NFC, printable.
+
+    Raises
+    ------
+    InputError
+        For an empty or non-printable name, or one longer than 200 characters.
+    """
+    return _name(value, what)
+
+
 def _name(value: Any, what: str) -> str:
-    text = str(value).strip() if value is not None else ""
+    text = unicodedata.normalize("NFC", str(value).strip()) if value is not None else ""
     if not text or any(not (c.isprintable()) for c in text) or len(text) > 200:
         raise InputError(
             what,
@@ -55,6 +82,19 @@ def _name(value: Any, what: str) -> str:
             "give a non-empty printable name (at most 200 characters)",
         )
     return text
+
+
+def normalize_side(value: str | None) -> str:
+    """The one spelling of a side: ``'L'``, ``'R'`` or ``''`` (no side).
+
+    ``l``/``left`` and ``r``/``right`` in any case are read as ``L`` and ``R``.
+
+    Raises
+    ------
+    InputError
+        For anything else.
+    """
+    return _side(value)
 
 
 def _side(value: str | None) -> str:
@@ -78,7 +118,8 @@ def parse_session_time(text: str | datetime) -> tuple[str, datetime]:
     Returns
     -------
     (str, datetime.datetime)
-        ``datetime.isoformat()`` of the parsed value (the form stored) and the value.
+        ``datetime.isoformat()`` of the parsed value (the form stored) and the value;
+        a timestamp with a UTC offset is converted to UTC first (an instant).
 
     Raises
     ------
@@ -86,17 +127,41 @@ def parse_session_time(text: str | datetime) -> tuple[str, datetime]:
         If it is not an ISO 8601 date or date-time.
     """
     if isinstance(text, datetime):
-        return text.isoformat(), text
-    s = str(text).strip()
-    try:
-        dt = datetime.fromisoformat(s)
-    except ValueError:
-        raise InputError(
-            "session",
-            f"{s!r} is not an ISO 8601 timestamp",
-            "give e.g. 2024-05-01T09:30 or 2024-05-01",
-        ) from None
+        dt = text
+    else:
+        s = str(text).strip()
+        try:
+            dt = datetime.fromisoformat(s)
+        except ValueError:
+            raise InputError(
+                "session",
+                f"{excerpt(s, 40)} is not an ISO 8601 timestamp",
+                "give e.g. 2024-05-01T09:30 or 2024-05-01",
+            ) from None
+    if dt.tzinfo is not None and dt.utcoffset() is not None:
+        dt = dt.astimezone(UTC)
     return dt.isoformat(), dt
+
+
+def _same_instant(conn: sqlite3.Connection, subject: str, canonical: str) -> str:
+    """The stored timestamp of ``subject`` at the instant of ``canonical``, else it.
+
+    Stores written before times were kept in UTC hold aware times with their own
+    offset; the same instant must still be the same session.
+    """
+    dt = datetime.fromisoformat(canonical)
+    if dt.tzinfo is None:
+        return canonical
+    rows = conn.execute(
+        "SELECT s.timestamp FROM sessions s JOIN subjects su ON su.id = s.subject_id "
+        "WHERE su.name = ?",
+        (subject,),
+    )
+    for (text,) in rows:
+        other = datetime.fromisoformat(text)
+        if other.tzinfo is not None and other == dt:
+            return str(text)
+    return canonical
 
 
 def _time_key(canonical: str) -> datetime:
@@ -188,12 +253,18 @@ def _get_or_create(conn, subject, muscle, side, session, notes) -> tuple[int, in
         )
         return sid, mid, int(cur.lastrowid)
     sesid, old = row
-    if notes and notes not in old:  # notes are kept: new ones are appended
+    if notes and not _has_note(old, notes):  # notes are kept: new ones are appended
         conn.execute(
             "UPDATE sessions SET notes = ? WHERE id = ?",
             (f"{old}\n{notes}" if old else notes, sesid),
         )
     return sid, mid, int(sesid)
+
+
+def _has_note(old: str, notes: str) -> bool:
+    """Whether ``notes`` already is one of the session's notes (whole lines, not a part)."""
+    have, new = (old or "").split("\n"), notes.split("\n")
+    return any(have[i : i + len(new)] == new for i in range(len(have) - len(new) + 1))
 
 
 def _condition_label(state: str, pattern: str) -> str:

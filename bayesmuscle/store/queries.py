@@ -9,6 +9,7 @@ and its posterior files.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -23,7 +24,7 @@ from numpy.typing import NDArray
 from ..errors import InputError
 from ..inference.sampling import Summary, load_netcdf
 from ..inference.state import StateResult, load_state_result
-from .connection import _open, posteriors_dir
+from .connection import PENDING_PREFIX, _open, pending_is_stale, posterior_file, posteriors_dir
 from .names import (
     _check_model,
     _condition_label,
@@ -71,7 +72,7 @@ def _posterior_file(conn, path: Path, analysis_id: int, source: str = "taps") ->
     what = _analysis_name(analysis_id, source)
     if rel is None:
         raise InputError(what, "is not in the store", "check the id")
-    file = path.parent / rel
+    file = posterior_file(path, rel)
     if not file.is_file():
         raise InputError(
             what,
@@ -386,41 +387,63 @@ class StoreCheck(NamedTuple):
         Posterior files the database refers to (tap and device-export analyses)
         that do not exist.
     unreferenced_files : tuple of str
-        Files in the posteriors folder no analysis refers to (left by a crash).
+        Files in the posteriors folder no analysis refers to (left by a crash),
+        besides the pending ones.
+    pending_files : tuple of str
+        ``.pending-*`` posteriors of adds: running ones, and stale ones left by a
+        killed add (:func:`~bayesmuscle.store.connection.pending_is_stale`).
+    stale_pending : tuple of str
+        Those of ``pending_files`` that are stale.
+    removed : tuple of str
+        Stale pending files removed (``check_store(..., repair=True)``).
+    empty_taps : tuple of str
+        Stored taps with no content (original paths), which can never be analysed
+        again (older versions stored a pipe's second, empty read).
     """
 
     integrity: str
     foreign_key_errors: int
     missing_posteriors: tuple[str, ...]
     unreferenced_files: tuple[str, ...]
+    pending_files: tuple[str, ...] = ()
+    stale_pending: tuple[str, ...] = ()
+    removed: tuple[str, ...] = ()
+    empty_taps: tuple[str, ...] = ()
 
     @property
     def ok(self) -> bool:
-        """Whether nothing is wrong."""
+        """Whether nothing is wrong (stale pending files that were removed are fine)."""
+        stale = set(self.stale_pending) - set(self.removed)
         return (
-            self.integrity == "ok" and not self.foreign_key_errors and not self.missing_posteriors
+            self.integrity == "ok"
+            and not self.foreign_key_errors
+            and not self.missing_posteriors
+            and not self.empty_taps
+            and not stale
         )
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly dict."""
-        return {"ok": self.ok, **self._asdict()} | {
-            "missing_posteriors": list(self.missing_posteriors),
-            "unreferenced_files": list(self.unreferenced_files),
-        }
+        return {"ok": self.ok, **{k: list(v) if isinstance(v, tuple) else v
+                                  for k, v in self._asdict().items()}}  # fmt: skip
 
 
-def check_store(db: str | os.PathLike[str]) -> StoreCheck:
-    """Check the database (integrity, foreign keys) and its posterior files.
+def check_store(db: str | os.PathLike[str], *, repair: bool = False) -> StoreCheck:
+    """Check the database (integrity, foreign keys), its posterior files and taps.
 
     Parameters
     ----------
     db : str or path-like
+    repair : bool, default False
+        Remove stale ``.pending-*`` files (left by a killed add). Nothing else is
+        ever removed: an unreferenced posterior is reported, not deleted.
 
     Returns
     -------
     StoreCheck
-        ``unreferenced_files`` also lists the ``.pending-*`` file of an add that is
-        running in another process.
+        Posteriors are looked up in the store's current posteriors folder
+        (:func:`~bayesmuscle.store.connection.posterior_file`), so a store renamed
+        with its folder checks clean.
     """
     path = Path(db)  # checked by _open
     with _open(path) as conn:
@@ -433,7 +456,32 @@ def check_store(db: str | os.PathLike[str]) -> StoreCheck:
                 "SELECT posterior_path FROM device_analyses"
             )
         }
-    missing = tuple(sorted(p for p in rel if not (path.parent / p).is_file()))
+        empty = tuple(
+            r[0]
+            for r in conn.execute(
+                "SELECT original_path FROM measurements WHERE length(content) = 0 ORDER BY id"
+            )
+        )
+    missing = tuple(sorted(p for p in rel if not posterior_file(path, p).is_file()))
     folder = posteriors_dir(path)
-    files = {f"{folder.name}/{f.name}" for f in folder.iterdir()} if folder.is_dir() else set()
-    return StoreCheck(integrity, fk, missing, tuple(sorted(files - rel)))
+    names = {posterior_file(path, p).name for p in rel}
+    files = sorted(folder.iterdir()) if folder.is_dir() else []
+    pending = [f for f in files if f.name.startswith(PENDING_PREFIX)]
+    stale = [f for f in pending if pending_is_stale(f)]
+    removed = []
+    if repair:
+        for f in stale:
+            with contextlib.suppress(FileNotFoundError):
+                f.unlink()
+                removed.append(f)
+    label = [f"{folder.name}/{f.name}" for f in files]
+    unref = tuple(
+        x for x, f in zip(label, files, strict=True)
+        if f.name not in names and not f.name.startswith(PENDING_PREFIX)
+    )  # fmt: skip
+
+    def show(fs: list[Path]) -> tuple[str, ...]:
+        return tuple(f"{folder.name}/{f.name}" for f in fs)
+
+    return StoreCheck(integrity, fk, missing, unref, show(pending), show(stale), show(removed),
+                      empty)  # fmt: skip

@@ -45,12 +45,10 @@ Atomicity and concurrency
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
 import secrets
-import tempfile
 import uuid
 from collections.abc import Callable, Sequence
 from datetime import datetime
@@ -62,7 +60,13 @@ from .._version import __version__
 from ..errors import InputError
 from ..inference.sampling import SamplerConfig
 from ..inference.state import StateResult, analyze_state
-from ..recording import DEFAULT_TAP_DURATION_S, Recording, read_tap_csv
+from ..recording import (
+    DEFAULT_TAP_DURATION_S,
+    Recording,
+    content_sha256,
+    parse_tap_csv,
+    read_input_bytes,
+)
 from .connection import (
     _check_file,
     _now,
@@ -71,14 +75,17 @@ from .connection import (
     _transaction,
     _unlink,
     _write_pending,
+    posterior_file,
     posteriors_dir,
 )
 from .names import (
     _check_model,
     _check_seed,
     _get_or_create,
+    _has_note,
     _name,
     _one,
+    _same_instant,
     _side,
     _side_label,
     parse_session_time,
@@ -161,29 +168,29 @@ def read_tap_file(
             f"{tap_duration_s!r} is not a positive duration",
             "give the tap duration in seconds, e.g. 0.015",
         )
-    rec = read_tap_csv(path, tap_duration_s=float(tap_duration_s), check=state != "probe")
-    content = _read_bytes(path, "check permissions")
-    sha = hashlib.sha256(content).hexdigest()
-    return TapFile(state, str(path), sha, content, float(tap_duration_s), rec)
+    # read once: the bytes parsed are the bytes hashed and stored (a pipe cannot be
+    # read twice, and a file changing between two reads would store another tap)
+    content = read_input_bytes(path, "a tap CSV")
+    rec = parse_tap_csv(
+        content, str(path), tap_duration_s=float(tap_duration_s), check=state != "probe"
+    )
+    return TapFile(state, str(path), content_sha256(content), content, float(tap_duration_s), rec)
 
 
 def _read_bytes(path: str | os.PathLike[str], fix: str) -> bytes:
-    try:
-        return Path(path).read_bytes()
-    except OSError as exc:
-        raise InputError(str(path), f"cannot be read ({exc.strerror})", fix) from None
+    """The bytes of a file read once (:func:`~bayesmuscle.recording.read_input_bytes`)."""
+    content = read_input_bytes(path, "the file")
+    if not content:
+        raise InputError(str(path), "is empty (a pipe can be read only once)", fix)
+    return content
 
 
 def _recording_from_content(content: bytes, source: str, tap_duration_s: float) -> Recording:
-    """A stored tap's recording (the bytes read back by ``read_tap_csv``)."""
-    with tempfile.TemporaryDirectory(prefix="bayesmuscle-tap-") as folder:
-        tmp = Path(folder) / "tap.csv"
-        tmp.write_bytes(content)
-        try:
-            rec = read_tap_csv(tmp, tap_duration_s=tap_duration_s)
-        except InputError as exc:
-            raise InputError(f"stored tap {source}", exc.problem, exc.fix) from None
-    return rec.replace(source=source)
+    """A stored tap's recording (its stored bytes parsed as ``read_tap_csv`` would)."""
+    try:
+        return parse_tap_csv(content, source, tap_duration_s=tap_duration_s)
+    except InputError as exc:
+        raise InputError(f"stored tap {source}", exc.problem, exc.fix) from None
 
 
 class AddResult(NamedTuple):
@@ -446,6 +453,7 @@ def add_session(
         raise InputError("taps", "no tap files given", "give --relaxed and/or --tensed files")
 
     with _open(path) as conn:
+        canonical = _same_instant(conn, subject, canonical)
         for _attempt in range(MAX_ADD_ATTEMPTS):
             plan = _plan(conn, subject, muscle, side_, canonical, taps, model, seed)
             result = _add_attempt(
@@ -574,7 +582,7 @@ def _add_attempt(
         )
     needs_analysis = reason is None and plan.existing_analysis is None
     names = (subject, muscle, side, session)
-    new_notes = bool(notes) and notes not in (plan.notes or "")
+    new_notes = bool(notes) and not _has_note(plan.notes or "", notes)
     if not (plan.new or needs_analysis or new_notes):  # nothing to write
         status = "not analysed" if reason else "already analysed"
         return _result(
@@ -676,7 +684,7 @@ def _result(conn, path, plan, sesid, new, status, analysis_id, reason, names) ->
         row = conn.execute(
             "SELECT summaries, posterior_path FROM analyses WHERE id = ?", (analysis_id,)
         ).fetchall()[0]
-        summaries, post = json.loads(row[0]), path.parent / row[1]
+        summaries, post = json.loads(row[0]), posterior_file(path, row[1])
     subject, muscle, side, session = names
     return AddResult(
         subject,

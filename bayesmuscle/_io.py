@@ -9,17 +9,42 @@ renamed over the target with :func:`os.replace` (atomic on POSIX and Windows) on
 when the writing succeeded; on any error the temporary file is removed and the
 target is left as it was. Temporary names are ``.<name>.<random>.tmp``, hidden
 and recognisable, so a run can remove those an earlier crash left behind.
+
+What is written is what the user named (:func:`output_target`): a symlink is
+written through (its target is replaced, the link stays), a named pipe is written
+into (``/dev/stdout`` piped to another program, ``>(gzip > x)``), and a directory,
+a device or a socket is refused with an
+:class:`~bayesmuscle.errors.InputError`, as is a path ending in ``/``. A full disk
+is an :class:`~bayesmuscle.errors.InputError` too, found before a large write
+where its size is known (``expected_bytes``: HDF5 must never meet a full disk, it
+crashes the process) and otherwise when the write fails.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
-import tempfile
+import shutil
+import stat
 from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["atomic_path", "atomic_write_text", "new_file_mode"]
+from .errors import InputError
+
+__all__ = ["atomic_path", "atomic_write_text", "new_file_mode", "output_target"]
+
+#: Errors of a full disk or quota.
+_FULL = (errno.ENOSPC, errno.EDQUOT)
+
+
+def _is_full(exc: OSError) -> bool:
+    """A full disk, also as HDF5 reports it (an OSError whose text carries errno 28)."""
+    return exc.errno in _FULL or "No space left on device" in str(exc)
+
+
+#: Free space [bytes] kept beyond a write's expected size.
+FREE_MARGIN_BYTES = 1 << 20
 
 
 def new_file_mode() -> int:
@@ -34,41 +59,151 @@ def new_file_mode() -> int:
     return 0o666 & ~mask
 
 
+def output_target(path: str | os.PathLike[str]) -> tuple[Path, bool]:
+    """What writing to ``path`` writes: the file (symlinks followed) and if it is a pipe.
+
+    Returns
+    -------
+    pathlib.Path, bool
+        The real file to replace (or the pipe), and ``True`` for a named pipe.
+
+    Raises
+    ------
+    InputError
+        For a path ending in ``/``, a directory, a device or a socket, or a path
+        under an existing file.
+    """
+    text = os.fspath(path)
+    if text == "" or text.endswith(("/", os.sep)):
+        raise InputError(text or "''", "names a folder, not a file", "give a file name")
+    target = Path(os.path.realpath(text)) if os.path.islink(text) else Path(text)
+    try:
+        mode = os.stat(target).st_mode
+    except FileNotFoundError:
+        return target, False
+    except NotADirectoryError:
+        raise InputError(
+            text, "lies under a file, not a folder", "give a path in a folder"
+        ) from None
+    if stat.S_ISREG(mode):
+        return target, False
+    if stat.S_ISFIFO(mode):
+        return target, True
+    kind = "a directory" if stat.S_ISDIR(mode) else "a device or socket, not a regular file"
+    raise InputError(text, f"is {kind}", "give the name of a file to write")
+
+
+def _check_space(folder: Path, expected_bytes: int | None, name: str) -> None:
+    if not expected_bytes:
+        return
+    try:
+        free = shutil.disk_usage(folder).free
+    except OSError:  # cannot tell: the write itself will say
+        return
+    need = 2 * int(expected_bytes) + FREE_MARGIN_BYTES
+    if free < need:
+        raise InputError(
+            name,
+            f"not enough free disk space: about {need / 1e6:.1f} MB needed, "
+            f"{free / 1e6:.1f} MB free in {folder}",
+            "free some space or write elsewhere; nothing was written",
+        )
+
+
+def _full_disk(name: str, exc: OSError) -> InputError:
+    return InputError(name, f"the disk is full ({exc.strerror or 'no space left'})",
+                      "free some space or write elsewhere; nothing was written")  # fmt: skip
+
+
 @contextlib.contextmanager
-def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
+def atomic_path(
+    path: str | os.PathLike[str], *, expected_bytes: int | None = None
+) -> Iterator[Path]:
     """A temporary path to write to; renamed to ``path`` when the block succeeds.
 
     The temporary file ``.<name>.<random>.tmp`` is created (empty) in the folder of
-    ``path``, which is created if missing. If the ``with`` block raises, the
-    temporary file is removed and ``path`` is not touched.
+    the file written (:func:`output_target`: a symlink's target), which is created
+    if missing. If the ``with`` block raises, the temporary file is removed and
+    ``path`` is not touched. For a named pipe the temporary file is in the system's
+    temporary folder and its bytes are written into the pipe at the end.
 
     Parameters
     ----------
     path : str or path-like
         The file to write.
+    expected_bytes : int, optional
+        About how large the file will be: the write is refused beforehand when the
+        disk has less than twice that free (plus :data:`FREE_MARGIN_BYTES`).
 
     Yields
     ------
     pathlib.Path
         Where to write the file's content (by name: the file exists and is empty).
 
+    Raises
+    ------
+    InputError
+        For what :func:`output_target` refuses, a folder that cannot be created or
+        written, a pipe nobody reads, and a full disk. Nothing is written then.
+
     Examples
     --------
     >>> with atomic_path("results/table.csv") as tmp:  # doctest: +SKIP
     ...     df.to_csv(tmp)
     """
-    target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    os.close(fd)
-    tmp = Path(name)
+    import tempfile
+
+    name = os.fspath(path)
+    target, is_pipe = output_target(path)
+    folder = Path(tempfile.gettempdir()) if is_pipe else target.parent
     try:
-        yield tmp
-        os.chmod(tmp, new_file_mode())
-        os.replace(tmp, target)
+        folder.mkdir(parents=True, exist_ok=True)
+        _check_space(folder, expected_bytes, name)
+        fd, tmp_name = tempfile.mkstemp(dir=folder, prefix=f".{target.name}.", suffix=".tmp")
+    except FileExistsError:
+        raise InputError(
+            name, "lies under a file, not a folder", "give a path in a folder"
+        ) from None
+    except OSError as exc:
+        if _is_full(exc):
+            raise _full_disk(name, exc) from None
+        raise InputError(name, f"cannot be written in {folder} ({exc.strerror})",
+                         "give a path in a folder you can write to") from None  # fmt: skip
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        try:
+            yield tmp
+        except OSError as exc:
+            if _is_full(exc):
+                raise _full_disk(name, exc) from None
+            raise
+        if is_pipe:
+            _into_pipe(tmp, target, name)
+        else:
+            os.chmod(tmp, new_file_mode())
+            try:
+                os.replace(tmp, target)
+            except OSError as exc:
+                raise InputError(name, f"cannot be replaced ({exc.strerror})",
+                                 "check the permissions of its folder") from None  # fmt: skip
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
+
+
+def _into_pipe(tmp: Path, pipe: Path, name: str) -> None:
+    """Copy a finished temporary file into a named pipe (refused if nobody reads it)."""
+    try:
+        fd = os.open(pipe, os.O_WRONLY | os.O_NONBLOCK)
+    except OSError as exc:
+        if exc.errno == errno.ENXIO:
+            raise InputError(name, "is a pipe that nothing reads",
+                             "start the program that reads it first") from None  # fmt: skip
+        raise InputError(name, f"cannot be written ({exc.strerror})", "check the pipe") from None
+    os.set_blocking(fd, True)
+    with open(fd, "wb", closefd=True) as out, open(tmp, "rb") as src:
+        shutil.copyfileobj(src, out)
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:

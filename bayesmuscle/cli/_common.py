@@ -14,7 +14,6 @@ import argparse
 import importlib
 import math
 import os
-import stat
 import sys
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
@@ -205,15 +204,17 @@ def check_output_file(
 ) -> Path | None:
     """Check an output file's path before any work; return it (``None`` passes).
 
-    Refused, each with a clear :class:`InputError`: a path ending in ``/`` or
-    naming an existing directory; a device file, socket or FIFO (only regular
-    files are written; a symlink is followed to what it names); a path under an
-    existing *file* (``FILE/x.csv``); a folder that cannot be created or written;
-    a suffix not in ``suffixes`` (when given). Missing folders are created when
-    the file is written.
+    Refused, each with a clear :class:`InputError`, what
+    :func:`bayesmuscle._io.output_target` refuses (a path ending in ``/``, a
+    directory, a device or socket; a symlink is followed, a named pipe is written
+    into), a path under an existing *file* (``FILE/x.csv``), a folder that cannot be
+    created or written, and a suffix not in ``suffixes`` (when given). Missing
+    folders are created when the file is written.
     """
     if path is None:
         return None
+    from .._io import output_target
+
     text = os.fspath(path)
     fix_name = f"give a file name{' ending ' + ' or '.join(suffixes) if suffixes else ''}"
     if text == "" or text.endswith(("/", os.sep)):
@@ -227,24 +228,12 @@ def check_output_file(
         raise InputError(
             option, f"{text} has the unsupported extension {p.suffix or '(none)'!r}", fix_name
         )
-    if os.path.lexists(p):
-        try:
-            mode = os.stat(p).st_mode
-        except OSError as exc:  # a dangling symlink is written through to its target
-            if not os.path.islink(p):
-                raise InputError(
-                    option, f"{text} cannot be inspected ({exc.strerror})", "check the path"
-                ) from None
-            mode = None
-        if mode is not None and stat.S_ISDIR(mode):
-            raise InputError(option, f"{text} is a directory", fix_name)
-        if mode is not None and not stat.S_ISREG(mode):
-            raise InputError(
-                option,
-                f"{text} is not a regular file (a device, FIFO or socket)",
-                f"{fix_name} of a regular file",
-            )
-    _check_parent(p.parent, option)
+    try:
+        target, is_pipe = output_target(p)
+    except InputError as exc:
+        raise InputError(option, f"{text} {exc.problem}", fix_name) from None
+    if not is_pipe:
+        _check_parent(target.parent, option)
     return p
 
 

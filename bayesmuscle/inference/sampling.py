@@ -773,9 +773,19 @@ def save_netcdf(idata, path: str | os.PathLike[str]) -> Path:
     pathlib.Path
     """
     p = Path(path)
-    with atomic_path(p) as tmp:
+    # the free disk space is checked first: HDF5 crashes the process on a full disk
+    with atomic_path(p, expected_bytes=_nbytes(idata)) as tmp:
         idata.to_netcdf(tmp)
     return p
+
+
+def _nbytes(idata) -> int:
+    """Uncompressed size of an InferenceData's arrays [bytes] (a netCDF's upper bound)."""
+    total = 0
+    for group in idata.groups():
+        ds = getattr(idata, group)
+        total += sum(int(v.nbytes) for v in ds.variables.values())
+    return total
 
 
 def load_netcdf(path: str | os.PathLike[str]):

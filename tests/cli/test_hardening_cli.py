@@ -121,10 +121,10 @@ def test_bad_arguments_exit_2_before_any_work(tmp_path, taps, capsys):
     cases = [
         (["taps", tap, "--tap-ms", "1e308"], "--tap-ms"),
         (_state_args(taps, "--save", str(tmp_path / "a_dir")), "is a directory"),
-        (_state_args(taps, "--save", str(a_file / "x.nc")), "is a file"),
+        (_state_args(taps, "--save", str(a_file / "x.nc")), "under a file"),
         (_state_args(taps, "--plot", str(tmp_path / "x.docx")), "unsupported extension"),
         (_state_args(taps, "--tap-ms", "nan"), "--tap-ms"),
-        (["filter", tap, "--track", str(a_file / "x.csv")], "is a file"),
+        (["filter", tap, "--track", str(a_file / "x.csv")], "under a file"),
         (["filter", tap, "--plot", str(tmp_path / "out") + "/"], "names a folder"),
         (["batch", tap, "--out", str(a_file)], "not a folder"),
         (["batch", tap, "--out", str(tmp_path / "b"), "--workers", "0"], "--workers"),

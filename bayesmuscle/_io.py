@@ -18,6 +18,16 @@ a device or a socket is refused with an
 is an :class:`~bayesmuscle.errors.InputError` too, found before a large write
 where its size is known (``expected_bytes``: HDF5 must never meet a full disk, it
 crashes the process) and otherwise when the write fails.
+
+CSV files for spreadsheets
+    A text cell that begins with ``=``, ``+``, ``-`` or ``@`` (or a tab or
+    carriage return) is a formula to Excel, LibreOffice and Google Sheets: a
+    subject named ``=1+cmd|' /C calc'!A0`` would run when the table is opened.
+    Every CSV the package writes for spreadsheets (a batch's ``results.csv``,
+    ``db export``, the device-export and demo tables) passes its text cells through
+    :func:`spreadsheet_safe`, OWASP's rule: such a cell gets a leading ``'``, which
+    the spreadsheet shows as text. Numbers are never changed (``-0.5`` stays a
+    number); Parquet and JSON outputs are not escaped.
 """
 
 from __future__ import annotations
@@ -32,7 +42,14 @@ from pathlib import Path
 
 from .errors import InputError
 
-__all__ = ["atomic_path", "atomic_write_text", "new_file_mode", "output_target"]
+__all__ = [
+    "atomic_path",
+    "atomic_write_text",
+    "new_file_mode",
+    "output_target",
+    "spreadsheet_safe",
+    "spreadsheet_safe_frame",
+]
 
 #: Errors of a full disk or quota.
 _FULL = (errno.ENOSPC, errno.EDQUOT)
@@ -210,3 +227,34 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     """Write ``text`` to ``path`` atomically (UTF-8, newlines as given)."""
     with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as fh:
         fh.write(text)
+
+
+#: First characters that make a spreadsheet cell a formula (OWASP, CSV injection).
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+
+
+def spreadsheet_safe(value: object) -> object:
+    """A CSV cell that a spreadsheet shows as text: ``'`` before a formula's start.
+
+    Only strings are changed, and only those beginning with one of
+    :data:`FORMULA_STARTS` (module docstring); numbers and other values are
+    returned as they are.
+    """
+    if isinstance(value, str) and value.startswith(FORMULA_STARTS):
+        return "'" + value
+    return value
+
+
+def spreadsheet_safe_frame(df):
+    """A copy of a :class:`pandas.DataFrame` with every text cell :func:`spreadsheet_safe`.
+
+    Columns of numbers are untouched; text (object or string) columns are mapped.
+    """
+    from pandas.api.types import is_object_dtype, is_string_dtype
+
+    out = df.copy()
+    for name in out.columns:
+        col = out[name]
+        if is_object_dtype(col) or is_string_dtype(col):
+            out[name] = col.astype(object).map(spreadsheet_safe)
+    return out

@@ -39,12 +39,42 @@ from .worker import run_analysis
 __all__: list[str] = []
 
 
-def _init_worker() -> None:
-    """Initializer of local workers: single-threaded BLAS/OpenMP, heavy imports done.
+#: How often a local worker checks that the batch driver still runs [s].
+PARENT_POLL_S = 1.0
 
-    :func:`bayesmuscle._parallel.limit_threads`, then emcee and ArviZ are imported,
-    so that the first analysis' ``elapsed_s`` is not inflated by them.
+
+def exit_with_parent(poll_s: float = PARENT_POLL_S) -> None:
+    """Make this worker process exit when the process that started it dies.
+
+    A daemon thread compares :func:`os.getppid` with the parent at start every
+    ``poll_s`` seconds; when the driver is killed (even with SIGKILL, which it
+    cannot catch) the worker is re-parented and exits at once with status 1,
+    abandoning its analysis (whose files are written atomically, so nothing
+    half-written is left but a temporary file the next run removes).
     """
+    import os
+    import threading
+    import time
+
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="bayesmuscle-parent-watch", daemon=True).start()
+
+
+def _init_worker() -> None:
+    """Initializer of local workers: exit with the driver, single-threaded BLAS/OpenMP.
+
+    :func:`exit_with_parent`, :func:`bayesmuscle._parallel.limit_threads`, then emcee
+    and ArviZ are imported, so that the first analysis' ``elapsed_s`` is not
+    inflated by them.
+    """
+    exit_with_parent()
     limit_threads()
     import emcee  # noqa: F401
 
@@ -63,7 +93,7 @@ def _executor(workers: int | None, scheduler: Any, start_method: str, n_tasks: i
     if scheduler is None:
         from concurrent.futures import as_completed
 
-        n = max(1, min(workers or cores(), n_tasks))
+        n = max(1, min(workers or cores(), cores(), n_tasks))  # more would only compete
         with local_pool(n, start_method, _init_worker) as pool:
             yield _Executor(
                 lambda t: pool.submit(run_analysis, t),

@@ -13,7 +13,11 @@ A study lists its taps in a manifest, ``MANIFEST.csv``, one tap file per row::
 
 ``file`` is relative to the manifest's folder (or absolute), ``state`` is ``relaxed``
 or ``tensed``, ``side`` may be empty; other columns are ignored; blank lines and
-lines starting with ``#`` are skipped. The rows of one ``(subject, muscle, side,
+lines starting with ``#`` are skipped. Names are normalised as the store does
+(Unicode NFC; sides ``L``/``R``, with ``left``/``right`` read as those), so the same
+muscle spelt two ways is one analysis. With ``root``, every tap file must lie
+inside that folder (after following symlinks): a manifest cannot make a batch read
+``/etc/passwd``. The rows of one ``(subject, muscle, side,
 session)`` form one *analysis*: the muscle-state posterior of its relaxed with its
 tensed taps (:func:`~bayesmuscle.inference.state.analyze_state`).
 """
@@ -28,7 +32,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from ..errors import InputError
-from ..recording import data_lines, header_error, read_text
+from ..recording import data_lines, excerpt, header_error, read_text
 
 __all__ = ["MANIFEST_COLUMNS", "STATES", "ManifestRow", "read_manifest"]
 
@@ -70,7 +74,9 @@ def _listing(items: Sequence[str], limit: int = 20) -> str:
     return shown + (f"; and {len(items) - limit} more" if len(items) > limit else "")
 
 
-def read_manifest(path: str | os.PathLike[str]) -> tuple[ManifestRow, ...]:
+def read_manifest(
+    path: str | os.PathLike[str], *, root: str | os.PathLike[str] | None = None
+) -> tuple[ManifestRow, ...]:
     """Read and validate a batch manifest (module docstring for the format).
 
     Parameters
@@ -78,6 +84,8 @@ def read_manifest(path: str | os.PathLike[str]) -> tuple[ManifestRow, ...]:
     path : str or path-like
         ``MANIFEST.csv`` with the columns :data:`MANIFEST_COLUMNS` (any order, case
         insensitive, extra columns ignored).
+    root : str or path-like, optional
+        A folder every tap file must lie in (symlinks followed); default: anywhere.
 
     Returns
     -------
@@ -90,10 +98,13 @@ def read_manifest(path: str | os.PathLike[str]) -> tuple[ManifestRow, ...]:
         For a missing, empty or binary file, missing columns (with suggestions for
         misspelt ones), a manifest without rows, a row with the wrong number of
         cells or an empty subject, muscle, session, state or file, an unknown state,
-        a file listed twice, and tap files that do not exist (all of them listed,
-        with their lines).
+        a file listed twice, a bad side, tap files outside ``root``, and tap files
+        that do not exist (all of them listed, with their lines).
     """
+    from ..store.names import normalize_name, normalize_side
+
     where = str(path)
+    top = _root(root)
     text = read_text(path, "a batch manifest")
     lines = data_lines(text)
     if not lines:
@@ -131,6 +142,12 @@ def read_manifest(path: str | os.PathLike[str]) -> tuple[ManifestRow, ...]:
                     f"the {name} is empty",
                     f"fill in the {name} of every row",
                 )
+        try:
+            value["subject"] = normalize_name(value["subject"], "subject")
+            value["muscle"] = normalize_name(value["muscle"], "muscle")
+            value["side"] = normalize_side(value["side"])
+        except InputError as exc:
+            raise InputError(f"{where} line {lineno}", exc.problem, exc.fix) from None
         state = value["state"].lower()
         if state not in STATES:
             close = difflib.get_close_matches(state, STATES, n=1, cutoff=0.5)
@@ -157,6 +174,14 @@ def read_manifest(path: str | os.PathLike[str]) -> tuple[ManifestRow, ...]:
             f"unknown state(s): {_listing(bad_states)}",
             "give the state of each tap as relaxed or tensed",
         )
+    if top is not None:
+        outside = [f"line {r.line}" for r in rows if not _inside(r.path, top)]
+        if outside:
+            raise InputError(
+                where,
+                f"{len(outside)} tap file(s) lie outside --root {top}: {_listing(outside)}",
+                "list only files inside the root folder, or give another --root",
+            )
     seen: dict[Path, int] = {}
     for r in rows:
         if r.path in seen:
@@ -166,7 +191,7 @@ def read_manifest(path: str | os.PathLike[str]) -> tuple[ManifestRow, ...]:
                 "list every tap file once",
             )
         seen[r.path] = r.line
-    missing = [f"line {r.line}: {r.file}" for r in rows if not r.path.is_file()]
+    missing = [f"line {r.line}: {excerpt(r.file, 80)}" for r in rows if not r.path.is_file()]
     if missing:
         raise InputError(
             where,
@@ -174,3 +199,17 @@ def read_manifest(path: str | os.PathLike[str]) -> tuple[ManifestRow, ...]:
             f"check the paths (relative paths are relative to {base})",
         )
     return tuple(rows)
+
+
+def _root(root: str | os.PathLike[str] | None) -> Path | None:
+    if root is None:
+        return None
+    top = Path(root).expanduser().resolve()
+    if not top.is_dir():
+        raise InputError("--root", f"{root} is not a folder", "give the folder of the tap files")
+    return top
+
+
+def _inside(path: Path, top: Path) -> bool:
+    """Whether ``path`` (symlinks followed) lies inside the folder ``top``."""
+    return path.resolve().is_relative_to(top)

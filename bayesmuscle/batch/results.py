@@ -22,7 +22,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from .._io import atomic_path, atomic_write_text
+from .._io import atomic_path, atomic_write_text, spreadsheet_safe_frame
 from .tasks import _KEY
 
 __all__ = ["RESULT_COLUMNS", "results_table", "write_results"]
@@ -150,6 +150,10 @@ def _have_pyarrow() -> bool:
 def write_results(out_dir: str | os.PathLike[str], records: Sequence[Mapping[str, Any]]):
     """Write ``results.csv`` (and ``results.parquet`` with pyarrow), atomically.
 
+    The CSV's text cells are spreadsheet-safe (a leading ``'`` before ``=``, ``+``,
+    ``-``, ``@``: :func:`bayesmuscle._io.spreadsheet_safe_frame`); Parquet keeps
+    the text as it is.
+
     Parameters
     ----------
     out_dir : str or path-like
@@ -165,7 +169,7 @@ def write_results(out_dir: str | os.PathLike[str], records: Sequence[Mapping[str
     out = Path(out_dir)
     df = results_table(records)
     csv_path = out / "results.csv"
-    atomic_write_text(csv_path, df.to_csv(index=False))
+    atomic_write_text(csv_path, spreadsheet_safe_frame(df).to_csv(index=False))
     if not _have_pyarrow():
         return csv_path, None
     pq_path = out / "results.parquet"

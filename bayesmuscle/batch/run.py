@@ -128,6 +128,7 @@ def run_batch(
     tap_duration_s: float = DEFAULT_TAP_DURATION_S,
     progress: bool | None = None,
     start_method: str = "spawn",
+    root: str | os.PathLike[str] | None = None,
 ) -> BatchSummary:
     """Analyse every muscle state of a manifest; resumable (module docstring).
 
@@ -158,6 +159,9 @@ def run_batch(
     start_method : {"spawn", "forkserver", "fork"}, default "spawn"
         How local workers are started ('spawn' and 'forkserver' import NumPy with
         single-threaded BLAS; 'fork' limits it only if threadpoolctl is installed).
+    root : str or path-like, optional
+        Every tap file of the manifest must lie inside this folder
+        (:func:`read_manifest`).
 
     Returns
     -------
@@ -187,7 +191,7 @@ def run_batch(
     _check_arguments(workers, scheduler, start_method)
     _check_model(model)
     seed = _check_seed(seed)
-    rows = read_manifest(manifest)
+    rows = read_manifest(manifest, root=root)
     tasks = plan_batch(
         rows, out_dir, model=model, seed=seed, config=config, tap_duration_s=tap_duration_s
     )

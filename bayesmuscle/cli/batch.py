@@ -81,6 +81,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "then be ISO 8601 timestamps)",
     )
     p.add_argument(
+        "--root",
+        default=None,
+        metavar="DIR",
+        help="refuse tap files outside this folder (symlinks followed); default: anywhere",
+    )
+    p.add_argument(
         "--model",
         choices=STATE_MODELS,
         default="joint",
@@ -118,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         tap_duration_s=args.tap_ms / 1e3,
         progress=args.progress,
+        root=args.root,
     )
     unconverged = [
         " ".join(str(r.get(k) or "") for k in ("subject", "muscle", "side", "session")).strip()

@@ -127,8 +127,13 @@ def _run(args: argparse.Namespace) -> int:
         workers=workers,
         rng=args.seed,
     )
-    atomic_write_text(out / "export_conditions.csv", exp.conditions.to_csv(index=False))
-    atomic_write_text(out / "export_pairs.csv", exp.pairs.to_csv(index=False))
+    from .._io import spreadsheet_safe_frame
+
+    for name, table in (
+        ("export_conditions.csv", exp.conditions),
+        ("export_pairs.csv", exp.pairs),
+    ):
+        atomic_write_text(out / name, spreadsheet_safe_frame(table).to_csv(index=False))
     check = shared_alpha_check(exp.pairs)
     atomic_write_text(out / "export_shared_alpha.json", json.dumps(check, indent=2) + "\n")
     _export_figure(exp.pairs).savefig(out / "export_pairs.png", dpi=120)

@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         save_figure(plot_filter(result, rec), args.plot)
     status = 1 if result.diverged else 0
-    notes = list(rec.metadata.get("notes", ()))
+    notes = [*rec.metadata.get("notes", ()), *result.notes]
     for note in notes:
         print(f"note: {args.file}: {note}", file=sys.stderr)
     if args.json:

@@ -89,12 +89,15 @@ def run(args: argparse.Namespace) -> int:
     check = shared_alpha_check(result.pairs)
     if args.csv:
         prefix = Path(args.csv)
+        from .._io import spreadsheet_safe_frame  # text cells never run as formulas
+
         atomic_write_text(
             prefix.with_name(prefix.name + "_conditions.csv"),
-            result.conditions.to_csv(index=False),
+            spreadsheet_safe_frame(result.conditions).to_csv(index=False),
         )
         atomic_write_text(
-            prefix.with_name(prefix.name + "_pairs.csv"), result.pairs.to_csv(index=False)
+            prefix.with_name(prefix.name + "_pairs.csv"),
+            spreadsheet_safe_frame(result.pairs).to_csv(index=False),
         )
     stored = None
     if args.db:

@@ -16,6 +16,7 @@ import sqlite3
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from .._io import spreadsheet_safe
 from ..errors import InputError
 from ..recording import atomic_write_text
 from .connection import _open
@@ -128,7 +129,9 @@ def export_csv(db: str | os.PathLike[str], out: str | os.PathLike[str]) -> Expor
     export ``n_taps_relaxed``/``n_taps_tensed`` are the reference/loaded taps used.
     Rows are sorted by subject, muscle, side, session time, source and analysis id;
     empty cells are missing values (``r_alpha`` of the shared model, a muscle
-    without a side). The file is written atomically.
+    without a side). The file is written atomically; text cells that a spreadsheet
+    would take for a formula get a leading ``'``
+    (:func:`bayesmuscle._io.spreadsheet_safe`).
 
     Parameters
     ----------
@@ -180,8 +183,9 @@ def export_csv(db: str | os.PathLike[str], out: str | os.PathLike[str]) -> Expor
 
 
 def _csv_cell(v: Any) -> Any:
+    """A cell of the CSV: empty for missing, floats in full, text spreadsheet-safe."""
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return ""
     if isinstance(v, float):
         return repr(v)
-    return v
+    return spreadsheet_safe(v)

@@ -3,14 +3,23 @@
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
+import sys
 from pathlib import Path
 
-from ..errors import InputError
 from ..export import analyze_export, shared_alpha_check
 from ..inference.state import MODELS
 from ..recording import atomic_write_text
-from ._common import add_json, add_seed, example, format_table, print_json
+from ._common import (
+    add_json,
+    add_seed,
+    check_output_file,
+    check_workers,
+    example,
+    format_table,
+    print_json,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -48,7 +57,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--subject", nargs="+", metavar="S", help="analyse only these subjects")
     p.add_argument("--object", nargs="+", metavar="O", help="analyse only these Objects")
     p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
-    p.add_argument("--csv", metavar="PREFIX", help="also write PREFIX_conditions.csv/_pairs.csv")
+    p.add_argument(
+        "--csv", metavar="PREFIX",
+        help="also write PREFIX_conditions.csv/_pairs.csv (DIR/ writes DIR/conditions.csv, "
+        "DIR/pairs.csv)",
+    )  # fmt: skip
     p.add_argument(
         "--db",
         metavar="PATH",
@@ -60,10 +73,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _csv_paths(prefix: str) -> tuple[Path, Path]:
+    """``--csv``: ``PREFIX_conditions.csv``/``_pairs.csv``, or inside a folder named with ``/``.
+
+    Checked before the analysis (:func:`~bayesmuscle.cli._common.check_output_file`).
+    """
+    p = Path(prefix)
+    if prefix.endswith(("/", os.sep)) or p.is_dir():
+        paths = (p / "conditions.csv", p / "pairs.csv")
+    else:
+        paths = (p.with_name(p.name + "_conditions.csv"), p.with_name(p.name + "_pairs.csv"))
+    for path in paths:
+        check_output_file(path, "--csv")
+    return paths
+
+
 def run(args: argparse.Namespace) -> int:
     """Analyse the export and print the tables."""
-    if args.workers < 1:
-        raise InputError("--workers", "must be at least 1", "give a positive number")
+    args.workers = check_workers(args.workers)
+    csv_paths = _csv_paths(args.csv) if args.csv else None
     if args.db:
         from ..store import store_info  # imported here: the store is optional
 
@@ -87,18 +115,12 @@ def run(args: argparse.Namespace) -> int:
         rng=args.seed,
     )
     check = shared_alpha_check(result.pairs)
-    if args.csv:
-        prefix = Path(args.csv)
+    if csv_paths:
         from .._io import spreadsheet_safe_frame  # text cells never run as formulas
 
-        atomic_write_text(
-            prefix.with_name(prefix.name + "_conditions.csv"),
-            spreadsheet_safe_frame(result.conditions).to_csv(index=False),
-        )
-        atomic_write_text(
-            prefix.with_name(prefix.name + "_pairs.csv"),
-            spreadsheet_safe_frame(result.pairs).to_csv(index=False),
-        )
+        for path, table in zip(csv_paths, (result.conditions, result.pairs), strict=True):
+            atomic_write_text(path, spreadsheet_safe_frame(table).to_csv(index=False))
+            print(f"wrote {path}", file=sys.stderr)
     stored = None
     if args.db:
         from ..store import store_export  # imported here: the store is optional

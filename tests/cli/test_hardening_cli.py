@@ -137,6 +137,8 @@ def test_bad_arguments_exit_2_before_any_work(tmp_path, taps, capsys):
         (["demo", "--workers", "0", "--out", str(tmp_path / "d")], "--workers"),
         (["taps", tap, "--seed", str(2**63)], "below 2^63"),
         (["db", "export", "--db", str(tmp_path / "x.db"), "/dev/null"], "regular file"),
+        (["myoton", tap, "--csv", str(a_file / "x")], "under a file"),
+        (["myoton", tap, "--workers", "0"], "--workers"),
     ]
     before = _files_under(tmp_path)
     for argv, match in cases:
@@ -244,3 +246,11 @@ def test_every_command_has_json():
     missing = [name for name, p in _leaves(build_parser())
                if "--json" not in {o for a in p._actions for o in a.option_strings}]  # fmt: skip
     assert missing == []
+
+
+def test_myoton_csv_into_a_folder(tmp_path):
+    from bayesmuscle.cli.myoton import _csv_paths
+
+    assert _csv_paths(str(tmp_path) + "/") == (tmp_path / "conditions.csv", tmp_path / "pairs.csv")
+    prefix = tmp_path / "run1"
+    assert _csv_paths(str(prefix))[0] == tmp_path / "run1_conditions.csv"

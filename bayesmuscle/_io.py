@@ -128,8 +128,11 @@ def _check_space(folder: Path, expected_bytes: int | None, name: str) -> None:
 
 
 def _full_disk(name: str, exc: OSError) -> InputError:
-    return InputError(name, f"the disk is full ({exc.strerror or 'no space left'})",
-                      "free some space or write elsewhere; nothing was written")  # fmt: skip
+    return InputError(
+        name,
+        f"the disk is full ({exc.strerror or 'no space left'})",
+        "free some space or write elsewhere; nothing was written",
+    )
 
 
 @contextlib.contextmanager
@@ -184,8 +187,11 @@ def atomic_path(
     except OSError as exc:
         if _is_full(exc):
             raise _full_disk(name, exc) from None
-        raise InputError(name, f"cannot be written in {folder} ({exc.strerror})",
-                         "give a path in a folder you can write to") from None  # fmt: skip
+        raise InputError(
+            name,
+            f"cannot be written in {folder} ({exc.strerror})",
+            "give a path in a folder you can write to",
+        ) from None
     os.close(fd)
     tmp = Path(tmp_name)
     try:
@@ -202,8 +208,11 @@ def atomic_path(
             try:
                 os.replace(tmp, target)
             except OSError as exc:
-                raise InputError(name, f"cannot be replaced ({exc.strerror})",
-                                 "check the permissions of its folder") from None  # fmt: skip
+                raise InputError(
+                    name,
+                    f"cannot be replaced ({exc.strerror})",
+                    "check the permissions of its folder",
+                ) from None
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
@@ -215,8 +224,9 @@ def _into_pipe(tmp: Path, pipe: Path, name: str) -> None:
         fd = os.open(pipe, os.O_WRONLY | os.O_NONBLOCK)
     except OSError as exc:
         if exc.errno == errno.ENXIO:
-            raise InputError(name, "is a pipe that nothing reads",
-                             "start the program that reads it first") from None  # fmt: skip
+            raise InputError(
+                name, "is a pipe that nothing reads", "start the program that reads it first"
+            ) from None
         raise InputError(name, f"cannot be written ({exc.strerror})", "check the pipe") from None
     os.set_blocking(fd, True)
     with open(fd, "wb", closefd=True) as out, open(tmp, "rb") as src:

@@ -132,9 +132,10 @@ class Recording:
         raw = self.acceleration_m_s2
         if isinstance(raw, str | bytes | os.PathLike):
             raise InputError(
-                where, "acceleration is a path or text, not samples",
+                where,
+                "acceleration is a path or text, not samples",
                 "read a tap CSV with read_tap_csv(path), or pass an array of numbers in m/s^2",
-            )  # fmt: skip
+            )
         if np.iscomplexobj(raw):
             raise InputError(
                 where, "acceleration is complex", "pass the real acceleration in m/s^2"
@@ -175,9 +176,10 @@ class Recording:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise InputError(
-                    where, f"{name} must be a number, got {type(value).__name__} {value!r:.40}",
+                    where,
+                    f"{name} must be a number, got {type(value).__name__} {value!r:.40}",
                     f"give {name} as a number in {'Hz' if name == 'fs_hz' else 'seconds'}",
-                )  # fmt: skip
+                )
             value = float(value)
             if not math.isfinite(value):
                 raise InputError(where, f"{name} is not finite", f"give a finite {name}")
@@ -352,11 +354,14 @@ def excerpt(text: str | bytes, limit: int = EXCERPT_CHARS) -> str:
 
 def _special_file_error(p: Path, mode: int, what: str) -> InputError:
     kind = (
-        "a character device" if stat.S_ISCHR(mode)
-        else "a block device" if stat.S_ISBLK(mode)
-        else "a socket" if stat.S_ISSOCK(mode)
+        "a character device"
+        if stat.S_ISCHR(mode)
+        else "a block device"
+        if stat.S_ISBLK(mode)
+        else "a socket"
+        if stat.S_ISSOCK(mode)
         else "not a regular file"
-    )  # fmt: skip
+    )
     return InputError(str(p), f"is {kind}, not a file", f"give the path of {what}")
 
 
@@ -386,8 +391,9 @@ def _open_input(path: str | os.PathLike[str], what: str) -> tuple[io.BufferedRea
         try:
             return open(p, "rb"), False
         except OSError as exc:
-            raise InputError(str(p), f"cannot be read ({exc.strerror})",
-                             "check permissions") from None  # fmt: skip
+            raise InputError(
+                str(p), f"cannot be read ({exc.strerror})", "check permissions"
+            ) from None
     if not stat.S_ISFIFO(mode):
         raise _special_file_error(p, mode, what)
     try:
@@ -404,9 +410,10 @@ def _open_input(path: str | os.PathLike[str], what: str) -> tuple[io.BufferedRea
     if first == b"":
         os.close(fd)
         raise InputError(
-            str(p), "is a pipe with nothing written to it (no program is writing, or it wrote "
-            "nothing)", f"give the path of {what}, or start the program that writes it first",
-        )  # fmt: skip
+            str(p),
+            "is a pipe with nothing written to it (no program is writing, or it wrote nothing)",
+            f"give the path of {what}, or start the program that writes it first",
+        )
     os.set_blocking(fd, True)
     fh = io.BufferedReader(_Prefixed(fd, first or b""))
     return fh, True
@@ -517,30 +524,39 @@ def tap_inputs(taps: Any, what: str, allowed: tuple[type, ...] = ()) -> list[Any
     """
     if isinstance(taps, str | bytes | os.PathLike):
         raise InputError(
-            what, f"is a single path ({excerpt(os.fsdecode(taps), 60)}), not a list of taps",
+            what,
+            f"is a single path ({excerpt(os.fsdecode(taps), 60)}), not a list of taps",
             f"pass a list: [{os.fsdecode(taps)!r:.60}]",
-        )  # fmt: skip
+        )
     if isinstance(taps, Recording) or not isinstance(taps, Iterable):
-        raise InputError(what, f"must be a list of taps, got {type(taps).__name__}",
-                         "pass a list of Recordings or tap CSV paths")  # fmt: skip
+        raise InputError(
+            what,
+            f"must be a list of taps, got {type(taps).__name__}",
+            "pass a list of Recordings or tap CSV paths",
+        )
     out = list(taps)
     for i, tap in enumerate(out):
         if not isinstance(tap, (Recording, str, os.PathLike, *allowed)):
             raise InputError(
-                f"{what}[{i}]", f"is of type {type(tap).__name__}, not a tap",
+                f"{what}[{i}]",
+                f"is of type {type(tap).__name__}, not a tap",
                 "pass Recordings (bayesmuscle.recording.Recording) or tap CSV paths",
-            )  # fmt: skip
+            )
     return out
 
 
 def check_duration_s(value: Any, name: str = "tap_duration_s") -> float:
     """A duration argument [s]: a real number, finite and positive (not a string)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise InputError(name, f"must be a number of seconds, got {type(value).__name__} "
-                         f"{value!r:.40}", f"give e.g. {name}=0.015")  # fmt: skip
+        raise InputError(
+            name,
+            f"must be a number of seconds, got {type(value).__name__} {value!r:.40}",
+            f"give e.g. {name}=0.015",
+        )
     if not (math.isfinite(value) and value > 0):
-        raise InputError(name, f"must be a positive duration, got {value!r}",
-                         f"give e.g. {name}=0.015")  # fmt: skip
+        raise InputError(
+            name, f"must be a positive duration, got {value!r}", f"give e.g. {name}=0.015"
+        )
     return float(value)
 
 
@@ -696,8 +712,9 @@ def _tap_table(fh, where: str) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
         if k == 0:
             head = b"".join(raw_lines[:2000])[:65536]
             if b"\x00" in head:
-                raise InputError(where, "is not a text file (it contains binary data)",
-                                 "give a tap CSV as text")  # fmt: skip
+                raise InputError(
+                    where, "is not a text file (it contains binary data)", "give a tap CSV as text"
+                )
             if raw_lines[0].startswith(b"\xef\xbb\xbf"):
                 raw_lines[0] = raw_lines[0][3:]
         lines = [b.decode("latin-1") for b in raw_lines]

@@ -22,8 +22,11 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 
 import argparse  # noqa: E402
+import contextlib  # noqa: E402
+import csv  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
+import shlex  # noqa: E402
 import sqlite3  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -44,14 +47,23 @@ TIMEOUT_S = 300.0
 
 @dataclass
 class Case:
-    """One bad input: how to prepare it, the command, and the exit status expected."""
+    """One bad input: how to prepare it, the command, and the exit status expected.
+
+    ``argv`` gives the arguments of ``bayesmuscle``; with ``shell`` its first item is
+    a bash command line instead (for ``<(...)``), with ``python`` they are the
+    arguments of ``python -c PYTHON`` (a driver that provokes what a plain command
+    cannot, e.g. a full disk). ``report`` adds what the table should show of the
+    sandbox afterwards (a stored note, a cell of a CSV).
+    """
 
     label: str
     argv: Callable[[Path], list[str]]
     expect: int
     setup: Callable[[Path], None] | None = None
     stdin: Callable[[Path], bytes] | None = None
-    shell: bool = False  # argv[0] is a shell command line (for <(...) and pipes)
+    shell: bool = False
+    python: str | None = None
+    report: Callable[[Path], str] | None = None
 
 
 # ------------------------------------------------------------------ inputs
@@ -107,6 +119,162 @@ def _big_file(folder: Path) -> None:
         header="time_s,acceleration_m_s2",
         comments="",
     )
+
+
+def _store(folder: Path, analysed: bool = True, subject: str = "S01", notes: str = "") -> None:
+    """A store ``s.db`` with one session of 3 + 3 taps (analysed with a short run)."""
+    import dataclasses
+
+    from bayesmuscle import store
+    from bayesmuscle.inference.state import STATE_SAMPLER_CONFIG
+
+    _taps(folder)
+    store.init_store(folder / "s.db")
+    quick = dataclasses.replace(STATE_SAMPLER_CONFIG, n_warmup=50, n_steps=100, max_steps=100)
+    store.add_session(
+        folder / "s.db",
+        subject,
+        "biceps",
+        "2024-05-01T09:30",
+        side="L",
+        relaxed=[str(folder / r) for r in R],
+        tensed=[str(folder / t) for t in T] if analysed else [],
+        notes=notes or None,
+        config=quick,
+    )
+
+
+def _store_and_new_taps(folder: Path) -> None:
+    """:func:`_store` without the tensed taps, plus taps not stored (``new_*.csv``)."""
+    _store(folder, analysed=False)
+    for i in range(3):
+        _tap(folder, f"new_relaxed_{i}.csv", 1.0, 15.0, seed=30 + i)
+        _tap(folder, f"new_tensed_{i}.csv", 0.6, 20.0, seed=40 + i)
+
+
+def _words(text: str) -> list[str]:
+    return shlex.split(text)
+
+
+NEW_R = [f"new_relaxed_{i}.csv" for i in range(3)]
+NEW_T = [f"new_tensed_{i}.csv" for i in range(3)]
+
+
+def _renamed_store(folder: Path) -> None:
+    _store(folder)
+    (folder / "s.db").rename(folder / "renamed.db")
+    (folder / "s_posteriors").rename(folder / "renamed_posteriors")
+
+
+def _noted_store(folder: Path) -> None:
+    _store(folder, analysed=False, notes="warm-up before the test")
+
+
+def _formula_store(folder: Path) -> None:
+    _store(folder, subject="=1+cmd|' /C calc'!A0")
+
+
+def _stale_pending(folder: Path) -> None:
+    _store(folder, analysed=False)
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
+    (folder / "s_posteriors").mkdir(exist_ok=True)
+    name = f".pending-{'a' * 32}-{dead}-{platform.node()}.nc"
+    (folder / "s_posteriors" / name).write_bytes(b"x")
+
+
+def _notes(folder: Path) -> str:
+    with contextlib.closing(sqlite3.connect(folder / "s.db")) as conn:
+        (notes,) = conn.execute("SELECT notes FROM sessions").fetchone()
+    return "notes " + " | ".join(notes.split("\n"))
+
+
+def _first_subject(folder: Path) -> str:
+    with open(folder / "out.csv", newline="") as fh:
+        return "subject cell " + repr(next(csv.DictReader(fh))["subject"])
+
+
+def _pending_left(folder: Path) -> str:
+    left = [p for p in (folder / "s_posteriors").iterdir() if p.name.startswith(".pending")]
+    return f"{len(left)} pending file(s) left"
+
+
+def _passwd_manifest(folder: Path) -> None:
+    (folder / "data").mkdir()
+    _passwd(folder / "data")
+    lines = [
+        "subject,muscle,side,session,state,file",
+        "S01,biceps,L,2024-05-01,relaxed,/etc/passwd",
+        "S01,biceps,L,2024-05-01,tensed,passwd",
+    ]
+    (folder / "data" / "MANIFEST.csv").write_text("\n".join(lines) + "\n")
+
+
+def _results_echo(folder: Path) -> str:
+    text = (folder / "o" / "results.csv").read_text()
+    return "results.csv quotes the file: " + ("YES" if "root:x" in text else "no")
+
+
+def _fast_filter(folder: Path) -> None:
+    rec = simulate_tap(
+        ModeParameters.from_decrement(1.0, 15.0),
+        snr_db=30,
+        rng=2,
+        fs_hz=20_000.0,
+        duration_s=5.0,
+    )
+    write_tap_csv(rec, folder / "fast.csv")
+
+
+#: Runs the command line with the free disk space reported as 1 kB (a full disk).
+_FULL_DISK = (
+    "import sys\n"
+    "from collections import namedtuple\n"
+    "import bayesmuscle._io as io\n"
+    "usage = namedtuple('U', 'total used free')(10**9, 10**9, 1000)\n"
+    "io.shutil.disk_usage = lambda p: usage\n"
+    "from bayesmuscle.cli import main\n"
+    "sys.exit(main(sys.argv[1:]))\n"
+)
+#: A batch driver: one local worker busy for 10 minutes (the worker's pid printed).
+_DRIVER = (
+    "import os, time\n"
+    "from bayesmuscle._parallel import local_pool\n"
+    "from bayesmuscle.batch.executors import _init_worker\n"
+    "if __name__ == '__main__':\n"
+    "    with local_pool(1, 'spawn', _init_worker) as pool:\n"
+    "        print(pool.submit(os.getpid).result(), flush=True)\n"
+    "        pool.submit(time.sleep, 600)\n"
+    "        time.sleep(600)\n"
+)
+#: Kills the driver with SIGKILL; exit 0 if its worker exits within a minute.
+_ORPHAN = (
+    "import os, signal, subprocess, sys, time\n"
+    f"driver = subprocess.Popen([sys.executable, '-c', {_DRIVER!r}], stdout=subprocess.PIPE,"
+    " text=True)\n"
+    "worker = int(driver.stdout.readline())\n"
+    "driver.send_signal(signal.SIGKILL)\n"
+    "driver.wait()\n"
+    "t0 = time.monotonic()\n"
+    "def alive():\n"
+    "    try:\n"
+    "        os.kill(worker, 0)\n"
+    "    except ProcessLookupError:\n"
+    "        return False\n"
+    "    return open(f'/proc/{worker}/stat').read().split(') ')[-1].split()[0] != 'Z'\n"
+    "while alive() and time.monotonic() - t0 < 60:\n"
+    "    time.sleep(0.1)\n"
+    "if alive():\n"
+    "    print('the worker outlived its driver', file=sys.stderr)\n"
+    "    os.kill(worker, 9)\n"
+    "    sys.exit(1)\n"
+    "print(f'the worker exited {time.monotonic() - t0:.1f} s after its driver was killed',"
+    " file=sys.stderr)\n"
+)
 
 
 R = [f"relaxed_{i}.csv" for i in range(3)]
@@ -190,6 +358,115 @@ CASES = [
         lambda d: ["db", "export", "--db", "x.db", "/dev/null"],
         2,
     ),
+    Case(
+        "db add: a tap from <(cat FILE)",
+        lambda d: [
+            "bayesmuscle db add --db s.db --subject "
+            "S02 --muscle m --session 2024-05-02 --relaxed <(cat new_relaxed_0.csv)"
+        ],
+        0,
+        _store_and_new_taps,
+        shell=True,
+    ),
+    Case(
+        "db add: a tap from /dev/stdin",
+        lambda d: [
+            "db",
+            "add",
+            "--db",
+            "s.db",
+            "--subject",
+            "S02",
+            "--muscle",
+            "m",
+            "--session",
+            "2024-05-02",
+            "--relaxed",
+            "/dev/stdin",
+        ],
+        0,
+        _store_and_new_taps,
+        stdin=lambda d: (d / "new_tensed_0.csv").read_bytes(),
+    ),
+    Case(
+        "db add: --seed 2^63",
+        lambda d: _words(
+            f"db add --db s.db --subject S02 --muscle m --session 2024-05-02 "
+            f"--relaxed {' '.join(NEW_R)} --tensed {' '.join(NEW_T)} "
+            f"--seed {2**63}"
+        ),
+        2,
+        _store_and_new_taps,
+    ),
+    Case(
+        "db add: disk full (1 kB free, simulated)",
+        lambda d: _words(
+            f"db add --db s.db --subject S02 --muscle m --session 2024-05-02 "
+            f"--relaxed {' '.join(NEW_R)} --tensed {' '.join(NEW_T)}"
+        ),
+        2,
+        _store_and_new_taps,
+        python=_FULL_DISK,
+    ),
+    Case(
+        "db check: store renamed with its folder",
+        lambda d: ["db", "check", "--db", "renamed.db"],
+        0,
+        _renamed_store,
+    ),
+    Case(
+        "db add: a note that is part of another",
+        lambda d: [
+            "db",
+            "add",
+            "--db",
+            "s.db",
+            "--subject",
+            "S01",
+            "--muscle",
+            "biceps",
+            "--side",
+            "L",
+            "--session",
+            "2024-05-01T09:30",
+            "--relaxed",
+            R[0],
+            "--notes",
+            "warm-up",
+        ],
+        0,
+        _noted_store,
+        report=_notes,
+    ),
+    Case(
+        "db check --repair: a killed add's .pending file",
+        lambda d: ["db", "check", "--db", "s.db", "--repair"],
+        0,
+        _stale_pending,
+        report=_pending_left,
+    ),
+    Case(
+        "db export: subject =1+cmd|' /C calc'!A0",
+        lambda d: ["db", "export", "--db", "s.db", "out.csv"],
+        0,
+        _formula_store,
+        report=_first_subject,
+    ),
+    Case(
+        "batch --root: manifest names /etc/passwd",
+        lambda d: ["batch", "data/MANIFEST.csv", "--out", "o", "--root", "data"],
+        2,
+        _passwd_manifest,
+    ),
+    Case(
+        "batch: manifest names /etc/passwd (no --root)",
+        lambda d: ["batch", "data/MANIFEST.csv", "--out", "o", "--workers", "1", "--no-progress"],
+        1,
+        _passwd_manifest,
+        report=_results_echo,
+    ),
+    Case("batch: driver killed with SIGKILL", lambda d: [], 0, python=_ORPHAN),
+    Case("filter: 20 kHz, 100,000 samples", lambda d: ["filter", "fast.csv"], 0, _fast_filter),
 ]
 
 
@@ -203,11 +480,16 @@ def _snapshot(folder: Path) -> dict[str, tuple[int, int]]:
     return out
 
 
+def _is_store(name: str) -> bool:
+    """The store's own files (its rows are counted instead)."""
+    return name.endswith((".db", ".db-wal", ".db-shm")) or "_posteriors" in name
+
+
 def _store_rows(folder: Path) -> int:
     total = 0
     for db in folder.glob("*.db"):
         try:
-            with sqlite3.connect(db) as conn:
+            with contextlib.closing(sqlite3.connect(db)) as conn:
                 tables = [
                     r[0]
                     for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")
@@ -242,7 +524,16 @@ def run_case(case: Case) -> dict:
             case.setup(folder)
         before, rows_before = _snapshot(folder), _store_rows(folder)
         argv = case.argv(folder)
-        cmd = [sys.executable, "-m", "bayesmuscle", *argv]
+        if case.shell:
+            cmd = [
+                "bash",
+                "-c",
+                argv[0].replace("bayesmuscle", f"{sys.executable} -m bayesmuscle"),
+            ]
+        elif case.python is not None:
+            cmd = [sys.executable, "-c", case.python, *argv]
+        else:
+            cmd = [sys.executable, "-m", "bayesmuscle", *argv]
         t0 = time.perf_counter()
         try:
             stdin = case.stdin(folder).decode() if case.stdin else None
@@ -260,10 +551,13 @@ def run_case(case: Case) -> dict:
             code, out, err = None, "", f"TIMEOUT after {TIMEOUT_S:.0f} s"
         elapsed = time.perf_counter() - t0
         after, rows_after = _snapshot(folder), _store_rows(folder)
-        changed = sorted(k for k, v in after.items() if before.get(k) != v)
+        changed = sorted(k for k, v in after.items() if before.get(k) != v and not _is_store(k))
+        extra = case.report(folder) if case.report else ""
     written = ", ".join(changed[:3]) + (" ..." if len(changed) > 3 else "") or "nothing"
     if rows_after != rows_before:
         written += f"; store rows {rows_before} -> {rows_after}"
+    if extra:
+        written += f"; {extra}"
     ok = case.expect < 0 or code == case.expect
     if case.expect == 2 and changed:
         ok = False

@@ -42,8 +42,9 @@ def test_db_export_escapes_formulas(tmp_path):
     db = tmp_path / "s.db"
     store.init_store(db)
     rel, ten = _scan(tmp_path / "scan", 3.0, 5)
-    store.add_session(db, FORMULA, "@biceps", "2024-05-01", relaxed=rel, tensed=ten,
-                      analyze=fake_analyze)  # fmt: skip
+    store.add_session(
+        db, FORMULA, "@biceps", "2024-05-01", relaxed=rel, tensed=ten, analyze=fake_analyze
+    )
     out = tmp_path / "export.csv"
     store.export_csv(db, out)
     with open(out, newline="") as fh:
@@ -94,8 +95,9 @@ def test_batch_table_is_safe_and_echoes_no_file_content(tmp_path):
         (tmp_path / name).write_text(SECRET + "\n")
     manifest = _manifest(tmp_path, ["a.csv", "b.csv"], subject=FORMULA)
     out = tmp_path / "out"
-    assert main(["batch", str(manifest), "--out", str(out), "--workers", "1",
-                 "--no-progress"]) == 1  # fmt: skip
+    assert (
+        main(["batch", str(manifest), "--out", str(out), "--workers", "1", "--no-progress"]) == 1
+    )
     text = (out / "results.csv").read_text()
     assert "root:x" not in text and "/bin/bash" not in text
     df = pd.read_csv(out / "results.csv")

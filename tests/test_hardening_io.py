@@ -57,9 +57,13 @@ def test_a_named_pipe_is_written_into(tmp_path):
 
 @pytest.mark.parametrize(
     ("name", "match"),
-    [("/dev/null", "device"), ("{tmp}", "directory"), ("{tmp}/out/", "folder, not a file"),
-     ("{tmp}/a_file/x.csv", "under a file")],
-)  # fmt: skip
+    [
+        ("/dev/null", "device"),
+        ("{tmp}", "directory"),
+        ("{tmp}/out/", "folder, not a file"),
+        ("{tmp}/a_file/x.csv", "under a file"),
+    ],
+)
 def test_devices_folders_and_paths_under_files_are_refused(tmp_path, name, match):
     (tmp_path / "a_file").write_text("x")
     with pytest.raises(InputError, match=match):
@@ -113,8 +117,22 @@ def test_db_add_on_a_full_disk_exits_2_and_keeps_the_store(tmp_path, monkeypatch
             raise OSError(errno.ENOSPC, "No space left on device")
 
         monkeypatch.setattr(arviz.InferenceData, "to_netcdf", full)
-    args = ["db", "add", "--db", str(db), "--subject", "S", "--muscle", "m",
-            "--session", "2024-05-01", "--relaxed", *rel, "--tensed", *ten]  # fmt: skip
+    args = [
+        "db",
+        "add",
+        "--db",
+        str(db),
+        "--subject",
+        "S",
+        "--muscle",
+        "m",
+        "--session",
+        "2024-05-01",
+        "--relaxed",
+        *rel,
+        "--tensed",
+        *ten,
+    ]
     assert main(args) == 2
     err = capsys.readouterr().err
     assert ("not enough free disk space" if how == "free space" else "disk is full") in err

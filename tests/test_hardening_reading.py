@@ -125,8 +125,14 @@ def test_a_large_file_is_read_in_bounded_memory(tmp_path):
     t = np.arange(n) / 20_000.0
     a = np.sin(2 * np.pi * 15.0 * t) * np.exp(-3.0 * t) + 1e-3 * np.cos(7.0 * t)
     path = tmp_path / "long.csv"
-    np.savetxt(path, np.column_stack([t, a]), fmt="%.9g", delimiter=",",
-               header="time_s,acceleration_m_s2", comments="")  # fmt: skip
+    np.savetxt(
+        path,
+        np.column_stack([t, a]),
+        fmt="%.9g",
+        delimiter=",",
+        header="time_s,acceleration_m_s2",
+        comments="",
+    )
     tracemalloc.start()
     try:
         rec = read_tap_csv(path, check=False)

@@ -39,8 +39,9 @@ def _add(db, relaxed=(), tensed=(), **kw):
     kw.setdefault("subject", "S01")
     kw.setdefault("session", "2024-05-01T09:30")
     subject, session = kw.pop("subject"), kw.pop("session")
-    return store.add_session(db, subject, "biceps", session, side="L", relaxed=list(relaxed),
-                             tensed=list(tensed), **kw)  # fmt: skip
+    return store.add_session(
+        db, subject, "biceps", session, side="L", relaxed=list(relaxed), tensed=list(tensed), **kw
+    )
 
 
 def _rows(db, sql):
@@ -118,8 +119,20 @@ def test_sides_have_one_spelling(db, scan, capsys):
     assert store.normalize_side("right") == "R" and store.normalize_side(" l ") == "L"
     with pytest.raises(InputError, match="not a side"):
         store.normalize_side("middle")
-    args = ["db", "add", "--db", str(db), "--subject", "S02", "--muscle", "biceps",
-            "--session", "2024-05-02", "--relaxed", scan[0][0]]  # fmt: skip
+    args = [
+        "db",
+        "add",
+        "--db",
+        str(db),
+        "--subject",
+        "S02",
+        "--muscle",
+        "biceps",
+        "--session",
+        "2024-05-02",
+        "--relaxed",
+        scan[0][0],
+    ]
     assert main([*args, "--side", "right", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["side"] == "R"
     with pytest.raises(SystemExit) as exit_:
@@ -137,8 +150,12 @@ def test_seeds_beyond_64_bits_are_refused(db, scan):
 def test_check_repair_removes_pending_files_of_dead_adds_only(db, scan):
     folder = store.posteriors_dir(db)
     folder.mkdir(exist_ok=True)
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
-                          capture_output=True, text=True, check=True)  # fmt: skip
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     host = os.uname().nodename
     stale = folder / f".pending-{'a' * 32}-{dead.stdout.strip()}-{host}.nc"
     running = folder / f".pending-{'b' * 32}-{os.getpid()}-{host}.nc"

@@ -428,8 +428,11 @@ def _register_compare(dbsub: argparse._SubParsersAction) -> None:
 def run_compare(args: argparse.Namespace) -> int:
     """Print the change probabilities."""
     if not (math.isfinite(args.threshold) and args.threshold >= 0):
-        raise InputError("--threshold", f"must be a finite relative change >= 0, got "
-                         f"{args.threshold!r}", "give e.g. --threshold 0.1")  # fmt: skip
+        raise InputError(
+            "--threshold",
+            f"must be a finite relative change >= 0, got {args.threshold!r}",
+            "give e.g. --threshold 0.1",
+        )
     qs = ("Pi_T", "Pi_d") if args.quantity == "both" else (args.quantity,)
     cmp_ = store.compare_sessions(
         args.db, args.subject, args.muscle, args.from_, args.to, side=args.side,
@@ -546,9 +549,10 @@ def _register_check(dbsub: argparse._SubParsersAction) -> None:
     )
     _add_db(p)
     p.add_argument(
-        "--repair", action="store_true",
+        "--repair",
+        action="store_true",
         help="remove stale .pending-* files left by killed adds",
-    )  # fmt: skip
+    )
     add_json(p)
     p.set_defaults(func=run_check)
 
@@ -564,8 +568,10 @@ def run_check(args: argparse.Namespace) -> int:
         print(f"unreferenced files: {', '.join(res.unreferenced_files) or 'none'}")
         print(f"empty stored taps: {', '.join(res.empty_taps) or 'none'}")
         stale = [f for f in res.stale_pending if f not in res.removed]
-        print(f"stale pending files: {', '.join(stale) or 'none'}"
-              + ("" if not stale else " (remove them with --repair)"))  # fmt: skip
+        print(
+            f"stale pending files: {', '.join(stale) or 'none'}"
+            + ("" if not stale else " (remove them with --repair)")
+        )
         if res.removed:
             print(f"removed: {', '.join(res.removed)}")
     return 0 if res.ok else 1

@@ -58,10 +58,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--object", nargs="+", metavar="O", help="analyse only these Objects")
     p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     p.add_argument(
-        "--csv", metavar="PREFIX",
+        "--csv",
+        metavar="PREFIX",
         help="also write PREFIX_conditions.csv/_pairs.csv (DIR/ writes DIR/conditions.csv, "
         "DIR/pairs.csv)",
-    )  # fmt: skip
+    )
     p.add_argument(
         "--db",
         metavar="PATH",

@@ -75,14 +75,20 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _check_args(args: argparse.Namespace) -> None:
     """Every argument, before anything is simulated."""
-    for option, value in (("--pi-d", args.pi_d), ("--pi-t", args.pi_t), ("--f0-hz", args.f0_hz),
-                          ("--r-alpha", args.r_alpha), ("--snr-db", args.snr_db)):  # fmt: skip
+    for option, value in (
+        ("--pi-d", args.pi_d),
+        ("--pi-t", args.pi_t),
+        ("--f0-hz", args.f0_hz),
+        ("--r-alpha", args.r_alpha),
+        ("--snr-db", args.snr_db),
+    ):
         check_finite(value, option, example="1")
     check_finite(args.cv_n, "--cv-n", non_negative=True, example="0.03")
     check_finite(args.cv_omega, "--cv-omega", non_negative=True, example="0.01")
     if args.layer_time_constant_s is not None:
-        check_finite(args.layer_time_constant_s, "--layer-time-constant-s", positive=True,
-                     example="0.01")  # fmt: skip
+        check_finite(
+            args.layer_time_constant_s, "--layer-time-constant-s", positive=True, example="0.01"
+        )
     check_tap_ms(args.tap_ms)
     for option, value, top in (("--k", args.k, MAX_TAPS), ("--n-modes", args.n_modes, MAX_MODES)):
         if not 1 <= value <= top:
@@ -91,9 +97,10 @@ def _check_args(args: argparse.Namespace) -> None:
     check_finite(args.fs_hz, "--fs-hz", positive=True, example="3200")
     if args.duration_s > MAX_DURATION_S or args.fs_hz > MAX_FS_HZ:
         raise InputError(
-            "--duration-s/--fs-hz", f"at most {MAX_DURATION_S:g} s at {MAX_FS_HZ:g} Hz",
+            "--duration-s/--fs-hz",
+            f"at most {MAX_DURATION_S:g} s at {MAX_FS_HZ:g} Hz",
             "a tap is recorded for about 0.4 s at 3200 Hz",
-        )  # fmt: skip
+        )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -116,29 +123,35 @@ def run(args: argparse.Namespace) -> int:
             layer_time_constant_s=args.layer_time_constant_s,
         )  # fmt: skip
     except InputError as exc:
-        raise InputError("arguments", f"the simulated taps are not valid: {exc.problem}",
-                         "see bayesmuscle simulate --help") from None  # fmt: skip
+        raise InputError(
+            "arguments",
+            f"the simulated taps are not valid: {exc.problem}",
+            "see bayesmuscle simulate --help",
+        ) from None
     except ValueError as exc:
         raise InputError("arguments", str(exc), "see bayesmuscle simulate --help") from None
     for rec in (*ms.relaxed, *ms.tensed):
         f_hz = float(getattr(getattr(rec.truth, "effective_mode", None), "f_hz", math.nan))
         if not MIN_FREQUENCY_HZ <= f_hz <= MAX_FREQUENCY_HZ:
             raise InputError(
-                "arguments", f"{rec.source} would oscillate at {f_hz:.3g} Hz, outside the "
+                "arguments",
+                f"{rec.source} would oscillate at {f_hz:.3g} Hz, outside the "
                 f"{MIN_FREQUENCY_HZ:g}-{MAX_FREQUENCY_HZ:g} Hz the analyses admit",
                 "choose --f0-hz and --pi-t so that both states lie in that range",
-            )  # fmt: skip
+            )
         try:
             check_tap(rec)
         except InputError as exc:
             raise InputError(
-                "arguments", f"the analyses would reject these taps ({rec.source}: {exc.problem})",
+                "arguments",
+                f"the analyses would reject these taps ({rec.source}: {exc.problem})",
                 f"change the settings: {exc.fix}",
-            ) from None  # fmt: skip
+            ) from None
     paths = save_multiscan(ms, out)
     if args.json:
-        print_json({"out": str(out), "files": [str(p) for p in paths],
-                    "truth": str(out / "truth.json")})  # fmt: skip
+        print_json(
+            {"out": str(out), "files": [str(p) for p in paths], "truth": str(out / "truth.json")}
+        )
     else:
         print(f"wrote {len(paths)} taps and truth.json to {out}")
     return 0

@@ -89,9 +89,10 @@ def _read_taps(relaxed: list[str], tensed: list[str], tap_s: float):
                 first, first_state = seen[sha]
                 if first_state != state:
                     raise InputError(
-                        path, f"has the same content as the {first_state} tap {first}",
+                        path,
+                        f"has the same content as the {first_state} tap {first}",
                         "a tap is relaxed or tensed, not both: give it once",
-                    )  # fmt: skip
+                    )
                 duplicates.append((path, first))
                 continue
             seen[sha] = (path, state)

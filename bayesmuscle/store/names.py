@@ -57,8 +57,9 @@ def _check_seed(seed: Any) -> int | None:
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise InputError("seed", f"{seed!r} is not a non-negative integer", "give e.g. 0")
     if seed > MAX_SEED:
-        raise InputError("seed", f"{seed} does not fit the store's 64-bit integers",
-                         "give a seed below 2^63")  # fmt: skip
+        raise InputError(
+            "seed", f"{seed} does not fit the store's 64-bit integers", "give a seed below 2^63"
+        )
     return int(seed)
 
 

@@ -424,8 +424,10 @@ class StoreCheck(NamedTuple):
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly dict."""
-        return {"ok": self.ok, **{k: list(v) if isinstance(v, tuple) else v
-                                  for k, v in self._asdict().items()}}  # fmt: skip
+        return {
+            "ok": self.ok,
+            **{k: list(v) if isinstance(v, tuple) else v for k, v in self._asdict().items()},
+        }
 
 
 def check_store(db: str | os.PathLike[str], *, repair: bool = False) -> StoreCheck:
@@ -476,12 +478,14 @@ def check_store(db: str | os.PathLike[str], *, repair: bool = False) -> StoreChe
                 removed.append(f)
     label = [f"{folder.name}/{f.name}" for f in files]
     unref = tuple(
-        x for x, f in zip(label, files, strict=True)
+        x
+        for x, f in zip(label, files, strict=True)
         if f.name not in names and not f.name.startswith(PENDING_PREFIX)
-    )  # fmt: skip
+    )
 
     def show(fs: list[Path]) -> tuple[str, ...]:
         return tuple(f"{folder.name}/{f.name}" for f in fs)
 
-    return StoreCheck(integrity, fk, missing, unref, show(pending), show(stale), show(removed),
-                      empty)  # fmt: skip
+    return StoreCheck(
+        integrity, fk, missing, unref, show(pending), show(stale), show(removed), empty
+    )

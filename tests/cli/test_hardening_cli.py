@@ -23,24 +23,42 @@ from bayesmuscle.recording import write_tap_csv
 from bayesmuscle.simulate import simulate_tap
 
 #: Modules the start-up of ``--help`` must not import (each takes 0.3-3 s).
-HEAVY = ("arviz", "xarray", "matplotlib", "pandas", "scipy.stats", "scipy.signal", "emcee",
-         "h5netcdf", "filterpy")  # fmt: skip
+HEAVY = (
+    "arviz",
+    "xarray",
+    "matplotlib",
+    "pandas",
+    "scipy.stats",
+    "scipy.signal",
+    "emcee",
+    "h5netcdf",
+    "filterpy",
+)
 #: Start-up contract: ``bayesmuscle --help`` at most this many times ``import numpy``
 #: (each the fastest of RUNS runs in the same test, so load slows both alike).
 MAX_STARTUP_RATIO = 3.0
 RUNS = 3
 #: Short runs that do not judge convergence (the exit status then says whether it ran).
 QUICK = dataclasses.replace(
-    state_module.STATE_SAMPLER_CONFIG, n_walkers=8, n_ensembles=2, n_warmup=50, n_steps=150,
-    max_steps=150, n_keep=400, min_draws_per_chain=10, min_ess=0.0, iat_factor=0.0,
+    state_module.STATE_SAMPLER_CONFIG,
+    n_walkers=8,
+    n_ensembles=2,
+    n_warmup=50,
+    n_steps=150,
+    max_steps=150,
+    n_keep=400,
+    min_draws_per_chain=10,
+    min_ess=0.0,
+    iat_factor=0.0,
     rhat_max=1e9,
-)  # fmt: skip
+)
 
 
 def _python(*args: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
-    return subprocess.run([sys.executable, *args], capture_output=True, text=True, env=env,
-                          check=False)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, *args], capture_output=True, text=True, env=env, check=False
+    )
 
 
 def _imported(argv: list[str]) -> set[str]:
@@ -76,9 +94,10 @@ def _fastest(*commands: list[str]) -> list[float]:
 @pytest.mark.slow
 def test_help_starts_within_three_numpy_imports():
     numpy_s, help_s, taps_s = _fastest(
-        ["-c", "import numpy"], ["-m", "bayesmuscle", "--help"],
+        ["-c", "import numpy"],
+        ["-m", "bayesmuscle", "--help"],
         ["-m", "bayesmuscle", "taps", "--help"],
-    )  # fmt: skip
+    )
     assert help_s <= MAX_STARTUP_RATIO * numpy_s, (help_s, numpy_s)
     assert taps_s <= MAX_STARTUP_RATIO * numpy_s, (taps_s, numpy_s)
 
@@ -200,8 +219,9 @@ def test_special_and_absurd_tap_files(tmp_path, taps, capsys):
 # ------------------------------------------------------------- exit statuses
 @pytest.mark.slow
 def test_taps_exit_1_when_not_converged(monkeypatch, tmp_path, capsys):
-    quick = dataclasses.replace(tap_module.TAP_SAMPLER_CONFIG, n_warmup=50, n_steps=100,
-                                max_steps=100)  # fmt: skip
+    quick = dataclasses.replace(
+        tap_module.TAP_SAMPLER_CONFIG, n_warmup=50, n_steps=100, max_steps=100
+    )
     monkeypatch.setattr(tap_module, "TAP_SAMPLER_CONFIG", quick)
     low = simulate_tap(ModeParameters.from_decrement(0.05, 15.0), snr_db=30, rng=1)
     path = write_tap_csv(low, tmp_path / "low.csv")
@@ -243,8 +263,11 @@ def _leaves(parser, path=()):
 
 
 def test_every_command_has_json():
-    missing = [name for name, p in _leaves(build_parser())
-               if "--json" not in {o for a in p._actions for o in a.option_strings}]  # fmt: skip
+    missing = [
+        name
+        for name, p in _leaves(build_parser())
+        if "--json" not in {o for a in p._actions for o in a.option_strings}
+    ]
     assert missing == []
 
 

@@ -24,8 +24,9 @@ from bayesmuscle.simulate import simulate_tap
 
 N_DRAWS = 40_000
 #: Short runs: the pile-up check needs draws, not a converged chain.
-QUICK = SamplerConfig(n_walkers=8, n_ensembles=2, n_warmup=100, n_steps=300, max_steps=300,
-                      progress=False)  # fmt: skip
+QUICK = SamplerConfig(
+    n_walkers=8, n_ensembles=2, n_warmup=100, n_steps=300, max_steps=300, progress=False
+)
 
 
 def _draws(kind: str) -> np.ndarray:
@@ -63,10 +64,26 @@ def test_sample_flags_a_truncated_posterior_and_not_an_interior_one():
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)
-        piled = sample(log_prob(-1.0), [0.1], init_scale=[0.05], names=["x"], config=QUICK,
-                       vectorize=True, rng=1, bounds=([0.0], [np.inf]))  # fmt: skip
-        inside = sample(log_prob(3.0), [3.0], init_scale=[0.1], names=["x"], config=QUICK,
-                        vectorize=True, rng=1, bounds=([0.0], [np.inf]))  # fmt: skip
+        piled = sample(
+            log_prob(-1.0),
+            [0.1],
+            init_scale=[0.05],
+            names=["x"],
+            config=QUICK,
+            vectorize=True,
+            rng=1,
+            bounds=([0.0], [np.inf]),
+        )
+        inside = sample(
+            log_prob(3.0),
+            [3.0],
+            init_scale=[0.1],
+            names=["x"],
+            config=QUICK,
+            vectorize=True,
+            rng=1,
+            bounds=([0.0], [np.inf]),
+        )
     assert any("piles up" in r for r in piled.diagnostics.reasons)
     assert not piled.diagnostics.converged
     assert not any("piles up" in r for r in inside.diagnostics.reasons)

@@ -337,19 +337,20 @@ READ_CHUNK_BYTES = 1 << 20
 EXCERPT_CHARS = 24
 
 
-def excerpt(text: str | bytes, limit: int = EXCERPT_CHARS) -> str:
-    """A short, sanitised, quoted excerpt of file content for an error message.
+def excerpt(text: str | bytes, limit: int = EXCERPT_CHARS, *, quote: bool = True) -> str:
+    """A short, sanitised excerpt of file content for an error message.
 
     Control and other non-printable characters become ``?``, runs of white space
     one space, and text longer than ``limit`` characters is cut with ``...``: a
     message never echoes whole lines of a file that may not be what it claims to be.
+    Quoted with :func:`repr` unless ``quote=False``.
     """
     if isinstance(text, bytes):
         text = text.decode("latin-1")
     clean = " ".join("".join(c if c.isprintable() else "?" for c in text).split())
     if len(clean) > limit:
         clean = clean[: max(limit - 3, 1)] + "..."
-    return repr(clean)
+    return repr(clean) if quote else clean
 
 
 def _special_file_error(p: Path, mode: int, what: str) -> InputError:
@@ -621,7 +622,7 @@ def header_error(path: str, found: list[str], expected: tuple[str, ...]) -> Inpu
             hints.append(
                 f"{excerpt(name)} (did you mean {close[0]!r}?)" if close else excerpt(name)
             )
-    shown = ",".join(n if n in expected else excerpt(n)[1:-1] for n in found[:8])
+    shown = ",".join(n if n in expected else excerpt(n, quote=False) for n in found[:8])
     problem = f"the header is {shown or '(empty)'}{',...' if len(found) > 8 else ''}"
     if missing:
         problem += f"; missing column(s) {', '.join(missing)}"

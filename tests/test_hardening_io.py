@@ -6,6 +6,7 @@ import errno
 import os
 import sqlite3
 import threading
+import time
 from collections import namedtuple
 from pathlib import Path
 
@@ -36,19 +37,19 @@ def test_a_named_pipe_is_written_into(tmp_path):
     fifo = tmp_path / "out.fifo"
     os.mkfifo(fifo)
     got: list[bytes] = []
-    ready = threading.Event()
 
-    def reader():
-        fd = os.open(fifo, os.O_RDONLY | os.O_NONBLOCK)
-        ready.set()
-        os.set_blocking(fd, True)
-        with open(fd, "rb") as fh:
+    def reader():  # blocks in open() until the writer comes
+        with open(fifo, "rb") as fh:
             got.append(fh.read())
 
     thread = threading.Thread(target=reader)
     thread.start()
-    ready.wait(5)
-    _io.atomic_write_text(fifo, "a,b\n1,2\n")
+    for _ in range(100):  # the reader may not have reached open() yet
+        try:
+            _io.atomic_write_text(fifo, "a,b\n1,2\n")
+            break
+        except InputError:
+            time.sleep(0.05)
     thread.join(10)
     assert got == [b"a,b\n1,2\n"] and fifo.is_fifo()
     with pytest.raises(InputError, match="nothing reads"):

@@ -191,7 +191,9 @@ def read_manifest(
                 "list every tap file once",
             )
         seen[r.path] = r.line
-    missing = [f"line {r.line}: {excerpt(r.file, 80)}" for r in rows if not r.path.is_file()]
+    missing = [
+        f"line {r.line}: {excerpt(r.file, 120, quote=False)}" for r in rows if not r.path.is_file()
+    ]
     if missing:
         raise InputError(
             where,

@@ -662,8 +662,8 @@ def main() -> None:
         f"# {time.strftime('%Y-%m-%d %H:%M')} on {platform.node()}, {os.cpu_count()} cores, "
         f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}"
     )
-    print("| input | exit | first line of the message | written or stored | ok |")
-    print("| --- | --- | --- | --- | --- |")
+    print("| input | exit | first line of the message | written or stored | ok | wall [s] |")
+    print("| --- | --- | --- | --- | --- | --- |")
     n_ok = 0
     for case in cases:
         row = run_case(case)
@@ -671,7 +671,7 @@ def main() -> None:
         msg = row["message"].replace("|", "\\|")
         print(
             f"| {row['input']} | {row['exit']} | {msg} | {row['written']} | "
-            f"{'yes' if row['ok'] else 'NO'} |",
+            f"{'yes' if row['ok'] else 'NO'} | {row['s']:.1f} |",
             flush=True,
         )
     print(f"\n{n_ok}/{len(cases)} cases as expected")

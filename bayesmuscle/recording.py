@@ -366,7 +366,7 @@ def _special_file_error(p: Path, mode: int, what: str) -> InputError:
     return InputError(str(p), f"is {kind}, not a file", f"give the path of {what}")
 
 
-def _open_input(path: str | os.PathLike[str], what: str) -> tuple[io.BufferedReader, bool]:
+def _open_input(path: str | os.PathLike[str], what: str) -> tuple[io.BufferedIOBase, bool]:
     """Open an input for reading once, refusing what could block or never end.
 
     Regular files are opened as usual. A pipe (``-`` is not special: use
@@ -554,11 +554,12 @@ def check_duration_s(value: Any, name: str = "tap_duration_s") -> float:
             f"must be a number of seconds, got {type(value).__name__} {value!r:.40}",
             f"give e.g. {name}=0.015",
         )
-    if not (math.isfinite(value) and value > 0):
+    seconds = float(value)
+    if not (math.isfinite(seconds) and seconds > 0):
         raise InputError(
             name, f"must be a positive duration, got {value!r}", f"give e.g. {name}=0.015"
         )
-    return float(value)
+    return seconds
 
 
 def _decode(raw: bytes, p: str, what: str) -> str:

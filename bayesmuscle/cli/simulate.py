@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 
 from ..errors import InputError
 from ..model import MuscleState
@@ -106,7 +107,7 @@ def _check_args(args: argparse.Namespace) -> None:
 def run(args: argparse.Namespace) -> int:
     """Simulate, check and write the taps."""
     _check_args(args)
-    out = check_output_dir(args.out, "--out")
+    out = check_output_dir(args.out, "--out") or Path(args.out)
     try:
         state = MuscleState(args.pi_d, args.pi_t, args.f0_hz, args.r_alpha)
     except ValueError as exc:

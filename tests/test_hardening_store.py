@@ -171,3 +171,9 @@ def test_check_repair_removes_pending_files_of_dead_adds_only(db, scan):
     assert res.unreferenced_files == ()  # pending files are not called unreferenced
     assert main(["db", "check", "--db", str(db), "--repair"]) == 0
     assert sorted(p.name for p in folder.iterdir()) == sorted([running.name, young.name])
+
+
+def test_add_refuses_a_single_path_where_a_list_is_expected(db, scan):
+    with pytest.raises(InputError, match="single path"):
+        store.add_session(db, "S01", "biceps", "2024-05-01", relaxed=scan[0][0])
+    assert _rows(db, "SELECT count(*) FROM measurements") == [(0,)]

@@ -66,6 +66,7 @@ from ..recording import (
     content_sha256,
     parse_tap_csv,
     read_input_bytes,
+    tap_inputs,
 )
 from .connection import (
     _check_file,
@@ -430,6 +431,11 @@ def add_session(
         notes = str(notes).strip() or None
     taps, seen = [], {}
     for state, files in (("relaxed", relaxed), ("tensed", tensed), ("probe", probe)):
+        files = tap_inputs(files, state, (TapFile,))
+        if any(isinstance(f, Recording) for f in files):
+            raise InputError(
+                state, "holds Recordings; the store keeps tap files", "pass the tap CSV paths"
+            )
         for f in files:
             tap = (
                 f

@@ -15,7 +15,7 @@ import pytest
 from bayesmuscle import _io, store
 from bayesmuscle.cli import main
 from bayesmuscle.errors import InputError
-from tests.test_store import _scan
+from tests.store.helpers import _scan
 
 _Usage = namedtuple("_Usage", "total used free")
 
@@ -102,7 +102,7 @@ def _dump(db) -> list[str]:
 @pytest.mark.parametrize("how", ["free space", "write"])
 def test_db_add_on_a_full_disk_exits_2_and_keeps_the_store(tmp_path, monkeypatch, capsys, how):
     import bayesmuscle.inference.state as state_module
-    from tests.test_store import fake_analyze
+    from tests.store.helpers import fake_analyze
 
     db = tmp_path / "s.db"
     store.init_store(db)

@@ -14,7 +14,7 @@ import pytest
 
 import bayesmuscle.inference.state as state_module
 from bayesmuscle.cli import main
-from tests.test_batch import FAST_SETTINGS, HEADER, make_cohort, table
+from tests.batch.helpers import FAST_SETTINGS, HEADER, make_cohort, table
 
 #: The CLI exits 1 when an analysis does not converge; these short runs are for
 #: speed, so here they do not judge convergence (exit 0 means every analysis ran).

@@ -18,7 +18,7 @@ import pytest
 from bayesmuscle import store
 from bayesmuscle.cli import main
 from bayesmuscle.errors import InputError
-from tests.test_store import _scan, fake_analyze
+from tests.store.helpers import _scan, fake_analyze
 
 
 @pytest.fixture(scope="module")

@@ -19,8 +19,8 @@ from bayesmuscle._io import spreadsheet_safe, spreadsheet_safe_frame
 from bayesmuscle.batch import read_manifest
 from bayesmuscle.cli import main
 from bayesmuscle.errors import InputError
-from tests.test_batch import HEADER
-from tests.test_store import _scan, fake_analyze
+from tests.batch.helpers import HEADER
+from tests.store.helpers import _scan, fake_analyze
 
 FORMULA = "=1+cmd|' /C calc'!A0"
 SECRET = "root:x:0:0:root:/root:/bin/bash"

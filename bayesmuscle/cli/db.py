@@ -38,17 +38,20 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import sys
 import textwrap
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .. import store
 from ..errors import InputError
-from ..inference.state import MODELS, STATE_SAMPLER_CONFIG, StateResult, analyze_state
 from ._common import (
+    FIGURE_SUFFIXES,
     add_json,
     add_progress,
     add_seed,
+    check_output_file,
+    check_tap_ms,
     example,
     fmt,
     format_table,
@@ -56,9 +59,13 @@ from ._common import (
     save_figure,
     summary_text,
 )
+from ._common import STATE_MODELS as MODELS
 
-#: ``--source`` choices and the store's source names.
-_SOURCES = {"taps": store.SOURCES[0], "device": store.SOURCES[1]}
+if TYPE_CHECKING:
+    from ..inference.state import StateResult
+
+#: ``--source`` choices, each the index of the store's source name in ``store.SOURCES``.
+_SOURCES = {"taps": 0, "device": 1}
 
 
 def _desc(text: str) -> str:
@@ -116,16 +123,25 @@ def _add_source(p: argparse.ArgumentParser, what: str) -> None:
 
 def _source(args: argparse.Namespace) -> str | None:
     """The store's source name of ``--source`` (``None``: every source)."""
-    return _SOURCES[args.source] if args.source else None
+    return store.SOURCES[_SOURCES[args.source]] if args.source else None
 
 
 def _add_muscle(p: argparse.ArgumentParser) -> None:
     p.add_argument("--subject", required=True, metavar="S", help="subject name or code")
     p.add_argument("--muscle", required=True, metavar="M", help="muscle name")
     p.add_argument(
-        "--side", choices=("L", "R"), default=None,
-        help="side of the muscle (leave out for a muscle without a side, or its only side)",
+        "--side", type=_side_arg, default=None, metavar="L|R",
+        help="side of the muscle, L or R (left/right also read); leave out for a muscle "
+        "without a side, or its only side",
     )  # fmt: skip
+
+
+def _side_arg(text: str) -> str:
+    """``--side``: the store's one spelling (``L``/``R``; left, right, l, r read as them)."""
+    try:
+        return store.normalize_side(text) or ""
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(exc.problem) from None
 
 
 def _register_init(dbsub: argparse._SubParsersAction) -> None:
@@ -190,7 +206,13 @@ def _register_add(dbsub: argparse._SubParsersAction) -> None:
         "--probe", nargs="+", default=[], metavar="FILE",
         help="probe tap CSVs (stored, not analysed)",
     )  # fmt: skip
-    p.add_argument("--model", choices=MODELS, default="joint", help="state model (joint)")
+    p.add_argument(
+        "--model",
+        choices=MODELS,
+        default="joint",
+        metavar="MODEL",
+        help="state model: %(choices)s (default joint)",
+    )
     p.add_argument("--notes", default=None, metavar="TEXT", help="notes of the session")
     p.add_argument(
         "--tap-ms", type=float, default=15.0, metavar="MS",
@@ -204,6 +226,8 @@ def _register_add(dbsub: argparse._SubParsersAction) -> None:
 
 def _analyze(relaxed, tensed, **kwargs) -> StateResult:
     """The state analysis, with unexpected failures reported as input errors."""
+    from ..inference.state import analyze_state
+
     try:
         return analyze_state(relaxed, tensed, **kwargs)
     except InputError:
@@ -217,10 +241,11 @@ def _analyze(relaxed, tensed, **kwargs) -> StateResult:
 
 def run_add(args: argparse.Namespace) -> int:
     """Store and analyse; print the result."""
-    if not (args.tap_ms > 0):
-        raise InputError("--tap-ms", "must be positive", "give the tap duration in ms, e.g. 15")
+    check_tap_ms(args.tap_ms)
     if not (args.relaxed or args.tensed or args.probe):
         raise InputError("db add", "no tap files given", "give --relaxed and --tensed FILEs")
+    from ..inference.state import STATE_SAMPLER_CONFIG
+
     config = dataclasses.replace(STATE_SAMPLER_CONFIG, progress=args.progress)
     res = store.add_session(
         args.db, args.subject, args.muscle, args.session, side=args.side,
@@ -228,16 +253,17 @@ def run_add(args: argparse.Namespace) -> int:
         model=args.model, seed=args.seed, tap_duration_s=args.tap_ms / 1e3,
         config=config, analyze=_analyze,
     )  # fmt: skip
+    unconverged = bool(res.summaries) and not res.summaries["diagnostics"]["converged"]
     if args.json:
         print_json(res.to_dict())
-        return 0
+        return 1 if unconverged else 0
     print(_add_text(res))
     if res.reason:
         print(f"note: not analysed: {res.reason}", file=sys.stderr)
-    elif res.summaries and not res.summaries["diagnostics"]["converged"]:
+    elif unconverged:
         print("warning: the analysis did not converge (stored with converged = false)",
               file=sys.stderr)  # fmt: skip
-    return 0
+    return 1 if unconverged else 0
 
 
 def _muscle_label(subject: str, muscle: str, side: str | None) -> str:
@@ -283,8 +309,9 @@ def _register_history(dbsub: argparse._SubParsersAction) -> None:
     _add_db(p)
     _add_muscle(p)
     p.add_argument(
-        "--model", choices=MODELS, default=None,
-        help="use the analyses of this model (default: the latest of each session)",
+        "--model", choices=MODELS, default=None, metavar="MODEL",
+        help="use the analyses of this model, %(choices)s (default: the latest of each "
+        "session)",
     )  # fmt: skip
     _add_source(p, "only")
     p.add_argument("--plot", default=None, metavar="OUT.png", help="also draw the history")
@@ -294,6 +321,7 @@ def _register_history(dbsub: argparse._SubParsersAction) -> None:
 
 def run_history(args: argparse.Namespace) -> int:
     """Print (and plot) a muscle's history."""
+    check_output_file(args.plot, "--plot", FIGURE_SUFFIXES)
     hist = store.history(args.db, args.subject, args.muscle, side=args.side, model=args.model,
                          source=_source(args))  # fmt: skip
     if args.plot:
@@ -339,12 +367,17 @@ def _register_export(dbsub: argparse._SubParsersAction) -> None:
     )
     _add_db(p)
     p.add_argument("out", metavar="OUT.csv", help="the CSV to write")
+    add_json(p)
     p.set_defaults(func=run_export)
 
 
 def run_export(args: argparse.Namespace) -> int:
     """Write the CSV."""
+    check_output_file(args.out, "OUT.csv")
     res = store.export_csv(args.db, args.out)
+    if args.json:
+        print_json({"path": str(res.path), "n_rows": res.n_rows})
+        return 0
     print(f"wrote {res.n_rows} analyses to {res.path}")
     return 0
 
@@ -382,8 +415,9 @@ def _register_compare(dbsub: argparse._SubParsersAction) -> None:
         help="what to compare (default both)",
     )  # fmt: skip
     p.add_argument(
-        "--model", choices=MODELS, default=None,
-        help="compare analyses of this model (default: that of A's latest analysis)",
+        "--model", choices=MODELS, default=None, metavar="MODEL",
+        help="compare analyses of this model, %(choices)s (default: that of A's latest "
+        "analysis)",
     )  # fmt: skip
     _add_source(p, "compare")
     add_seed(p)
@@ -393,6 +427,12 @@ def _register_compare(dbsub: argparse._SubParsersAction) -> None:
 
 def run_compare(args: argparse.Namespace) -> int:
     """Print the change probabilities."""
+    if not (math.isfinite(args.threshold) and args.threshold >= 0):
+        raise InputError(
+            "--threshold",
+            f"must be a finite relative change >= 0, got {args.threshold!r}",
+            "give e.g. --threshold 0.1",
+        )
     qs = ("Pi_T", "Pi_d") if args.quantity == "both" else (args.quantity,)
     cmp_ = store.compare_sessions(
         args.db, args.subject, args.muscle, args.from_, args.to, side=args.side,
@@ -449,7 +489,13 @@ def _register_fatigue(dbsub: argparse._SubParsersAction) -> None:
         help="effort (0..1) from each analysed session until the next, in session order",
     )  # fmt: skip
     p.add_argument("--endurance", metavar="ENDURANCE.csv", help="fresh holds to failure")
-    p.add_argument("--model", choices=MODELS, default=None, help="analyses of this model")
+    p.add_argument(
+        "--model",
+        choices=MODELS,
+        default=None,
+        metavar="MODEL",
+        help="analyses of this model: %(choices)s",
+    )
     _add_source(p, "use only")
     p.add_argument("--plot", default=None, metavar="OUT.png", help="draw the fit")
     add_seed(p)
@@ -461,6 +507,12 @@ def run_fatigue(args: argparse.Namespace) -> int:
     """Fit the fatigue curves to the history."""
     from ..fatigue.posterior import plot_fatigue_fit
     from ..fatigue.series import read_endurance
+
+    check_output_file(args.plot, "--plot", FIGURE_SUFFIXES)
+    if not all(math.isfinite(u) and 0 <= u <= 1 for u in args.activation):
+        raise InputError(
+            "--activation", "efforts must lie in [0, 1]", "give e.g. --activation 1 0"
+        )
 
     endurance = read_endurance(args.endurance) if args.endurance else None
     result = store.fit_history_fatigue(
@@ -488,23 +540,38 @@ def _register_check(dbsub: argparse._SubParsersAction) -> None:
         help="check the database and its posterior files",
         description=(
             "Run SQLite's integrity and foreign-key checks and look for posterior "
-            "files that are missing or that no analysis refers to. Exit status 1 if "
+            "files that are missing or that no analysis refers to, empty stored taps, "
+            "and pending posteriors left by a killed add. With --repair, those stale "
+            "pending files are removed (nothing else is ever removed). Exit status 1 if "
             "something is wrong."
         ),
-        epilog="bayesmuscle db check --db cohort.sqlite",
+        epilog="bayesmuscle db check --db cohort.sqlite --repair",
     )
     _add_db(p)
+    p.add_argument(
+        "--repair",
+        action="store_true",
+        help="remove stale .pending-* files left by killed adds",
+    )
     add_json(p)
     p.set_defaults(func=run_check)
 
 
 def run_check(args: argparse.Namespace) -> int:
     """Check the store."""
-    res = store.check_store(args.db)
+    res = store.check_store(args.db, repair=args.repair)
     if args.json:
         print_json(res.to_dict())
     else:
         print(f"integrity: {res.integrity}; foreign-key errors: {res.foreign_key_errors}")
         print(f"missing posterior files: {', '.join(res.missing_posteriors) or 'none'}")
         print(f"unreferenced files: {', '.join(res.unreferenced_files) or 'none'}")
+        print(f"empty stored taps: {', '.join(res.empty_taps) or 'none'}")
+        stale = [f for f in res.stale_pending if f not in res.removed]
+        print(
+            f"stale pending files: {', '.join(stale) or 'none'}"
+            + ("" if not stale else " (remove them with --repair)")
+        )
+        if res.removed:
+            print(f"removed: {', '.join(res.removed)}")
     return 0 if res.ok else 1

@@ -133,7 +133,7 @@ def test_report_without_changes_and_bad_input(tmp_path):
     )
     with pytest.raises(InputError, match="not ISO 8601"):
         render_report(bad)
-    with pytest.raises(InputError, match="cannot be written"):
+    with pytest.raises(InputError, match="is a directory"):
         write_report(rep, tmp_path)  # a folder, not a file
 
 

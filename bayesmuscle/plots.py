@@ -8,6 +8,7 @@ fatigue) live next to the results that they draw.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Sequence
 
 import numpy as np
@@ -15,12 +16,47 @@ from matplotlib.figure import Figure
 
 from .model import tension_surface, universal_curve
 
-__all__ = ["new_figure", "plot_tension_surface", "plot_universal_curve"]
+__all__ = ["new_figure", "plot_tension_surface", "plot_universal_curve", "show_in_notebooks"]
 
 
 def new_figure(*, width_in: float = 6.4, height_in: float = 4.2) -> Figure:
-    """A figure without pyplot state (``Figure`` with a constrained layout)."""
+    """A figure without pyplot state (``Figure`` with a constrained layout).
+
+    In a Jupyter kernel the figure also displays as an image when it is a cell's
+    value (:func:`show_in_notebooks`).
+    """
+    show_in_notebooks()
     return Figure(figsize=(width_in, height_in), layout="constrained")
+
+
+def show_in_notebooks() -> bool:
+    """Let Jupyter draw figures that were built without pyplot.
+
+    IPython registers its image formatter for :class:`~matplotlib.figure.Figure` only
+    when pyplot activates the inline backend, so a figure built with the object API
+    would show as ``<Figure size ...>`` text. This registers the PNG formatter on the
+    running kernel (once; nothing happens outside IPython, and IPython is never
+    imported here).
+
+    Returns
+    -------
+    bool
+        Whether a kernel's display formatter is now set to draw figures.
+    """
+    ipython = sys.modules.get("IPython")
+    if ipython is None:
+        return False
+    shell = ipython.get_ipython()
+    if shell is None or not hasattr(shell, "display_formatter"):
+        return False
+    png = shell.display_formatter.formatters.get("image/png")
+    if png is None:
+        return False
+    if Figure not in png.type_printers:
+        from IPython.core.pylabtools import select_figure_formats
+
+        select_figure_formats(shell, {"png"})
+    return True
 
 
 def plot_universal_curve(

@@ -228,6 +228,22 @@ class Recording:
         k = self.free_start_index
         return self.time_s[k:], self.acceleration_m_s2[k:]
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        # The read-only metadata view cannot be pickled; rebuild from plain fields so
+        # that pickle, copy.deepcopy, joblib, Dask and multiprocessing can take it.
+        return (
+            Recording,
+            (
+                np.array(self.acceleration_m_s2),
+                self.fs_hz,
+                self.t0_s,
+                self.tap_duration_s,
+                self.source,
+                dict(self.metadata),
+                self.truth,
+            ),
+        )
+
     def replace(self, **changes: Any) -> Recording:
         """A copy with some fields changed (the recording itself is immutable)."""
         fields = {

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import nbformat
@@ -9,6 +10,8 @@ import pytest
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
 CELL_TIMEOUT_S = 300
+#: A cell that calls one of these draws a figure, and must show it as an image.
+DRAWS = re.compile(r"\b(plot_\w+|forest_plot|new_figure)\s*\(")
 
 
 def test_there_are_notebooks():
@@ -29,7 +32,8 @@ def test_stored_without_outputs(path):
 def test_notebook_executes(path, tmp_path, monkeypatch):
     from nbclient import NotebookClient
 
-    monkeypatch.setenv("MPLBACKEND", "Agg")
+    # the kernel draws as Jupyter does for users (CI exports MPLBACKEND=Agg)
+    monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
     nb = nbformat.read(path, as_version=4)
     client = NotebookClient(
         nb,
@@ -42,3 +46,16 @@ def test_notebook_executes(path, tmp_path, monkeypatch):
         o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"
     ]
     assert not errors
+    for i, cell in enumerate(nb.cells):
+        if cell.cell_type != "code":
+            continue
+        images = [o for o in cell.outputs if "image/png" in o.get("data", {})]
+        as_text = [
+            o
+            for o in cell.outputs
+            if "image/png" not in o.get("data", {})
+            and str(o.get("data", {}).get("text/plain", "")).startswith("<Figure")
+        ]
+        assert not as_text, f"{path.name} cell {i}: a figure is shown as text, not drawn"
+        if DRAWS.search(cell.source):
+            assert images, f"{path.name} cell {i} draws but shows no image"

@@ -207,3 +207,26 @@ def test_export_errors(tmp_path):
         read_device_export(_write(tmp_path, "Subject,Frequency,Decrement\n"))
     with pytest.raises(InputError, match="expected 3 fields"):
         read_device_export(_write(tmp_path, "Subject,Frequency,Decrement\nS,15,1,1\n"))
+
+
+def test_recording_pickles_and_deep_copies():
+    import copy
+    import pickle
+
+    from bayesmuscle.model import ModeParameters
+    from bayesmuscle.simulate import simulate_tap
+
+    rec = simulate_tap(ModeParameters(95.0, 0.15), snr_db=30, rng=1).replace(
+        source="a.csv", metadata={"device": "MyotonPRO"}
+    )
+    for other in (pickle.loads(pickle.dumps(rec)), copy.deepcopy(rec)):
+        assert np.array_equal(other.acceleration_m_s2, rec.acceleration_m_s2)
+        assert (other.fs_hz, other.t0_s, other.tap_duration_s, other.source) == (
+            rec.fs_hz,
+            rec.t0_s,
+            rec.tap_duration_s,
+            rec.source,
+        )
+        assert dict(other.metadata) == {"device": "MyotonPRO"}
+        assert other.truth.beta == rec.truth.beta
+        assert not other.acceleration_m_s2.flags.writeable

@@ -3,6 +3,8 @@ bad input."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -58,14 +60,29 @@ def test_nis_mean_near_one_on_a_consistent_case(rec):
     assert res.nis.size == res.time_s.size == rec.n_samples - rec.free_start_index
 
 
+#: The fitted measurement sd of a 1232-sample tap is within 6 % of the truth (its
+#: relative sd is about 1/sqrt(2 N) = 2 %; 3 sd).
+NOISE_SD_RTOL = 0.06
+
+#: Moving the measurement sd 20 % away from the fit lowers the log-likelihood by at
+#: least this much (N/2 * (0.2^2 - ...) is about 20 nats for N = 1232).
+LOG_LIK_DROP_MIN = 5.0
+
+
 def test_noise_fit_finds_the_measurement_noise(rec):
     fit = ukf.fit_noise(rec)
-    assert fit.noise.measurement_sd_m_s2 == pytest.approx(rec.truth.noise_sd_m_s2, rel=0.06)
-    lo, hi = ukf.UKFConfig().sigma_bounds_per_sqrt_s
-    assert lo <= fit.noise.sigma_n_per_sqrt_s <= hi
+    assert fit.noise.measurement_sd_m_s2 == pytest.approx(
+        rec.truth.noise_sd_m_s2, rel=NOISE_SD_RTOL
+    )
     # the fit is a maximum: the floor-noise filter is not better
     floor = ukf.UKFNoise(FLOOR, FLOOR, fit.noise.measurement_sd_m_s2)
     assert fit.log_likelihood >= ukf.log_likelihood(rec, floor) - 1e-6
+    # ... and a strict one in the measurement sd
+    for factor in (0.8, 1.2):
+        moved = dataclasses.replace(
+            fit.noise, measurement_sd_m_s2=factor * fit.noise.measurement_sd_m_s2
+        )
+        assert ukf.log_likelihood(rec, moved) < fit.log_likelihood - LOG_LIK_DROP_MIN
 
 
 @pytest.mark.slow

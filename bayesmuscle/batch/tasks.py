@@ -32,9 +32,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from .._random import labelled_seed
+from .._validate import check_model, check_seed
 from ..errors import InputError
 from ..inference import state as _state
 from ..inference.sampling import SamplerConfig
@@ -164,16 +163,11 @@ def _stem(key: Sequence[str], model: str) -> str:
 
 
 def _check_model(model: str) -> None:
-    if model not in _state.MODELS:
-        raise InputError(
-            "model", f"{model!r} is not a model", f"give one of {', '.join(_state.MODELS)}"
-        )
+    check_model(model)
 
 
 def _check_seed(seed: Any) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise InputError("seed", f"{seed!r} is not a non-negative integer", "give e.g. --seed 0")
-    return int(seed)
+    return check_seed(seed, what="--seed")
 
 
 def plan_batch(

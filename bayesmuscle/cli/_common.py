@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from .._json import jsonable
+from .._validate import MAX_SEED
 from ..errors import InputError
 
 
@@ -68,10 +69,6 @@ def save_figure(fig, path, dpi: int = 120) -> Path:
             "give a writable path ending .png, .pdf or .svg",
         ) from None  # fmt: skip
     return out
-
-
-#: Seeds are stored as SQLite integers (signed 64-bit): ``--seed`` lies in [0, 2^63).
-MAX_SEED = 2**63 - 1
 
 
 def check_seed(args: argparse.Namespace) -> None:

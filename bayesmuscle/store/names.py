@@ -28,8 +28,7 @@ from collections.abc import Sequence
 from datetime import UTC, datetime
 from typing import Any
 
-import numpy as np
-
+from .._validate import check_model, check_seed
 from ..errors import InputError
 from ..recording import excerpt
 from .connection import _now
@@ -40,27 +39,12 @@ _SIDES = {"l": "L", "left": "L", "r": "R", "right": "R"}
 
 
 def _check_model(model: str | None, *, allow_none: bool = False) -> None:
-    from ..inference.state import MODELS  # here: opening a store needs no analysis code
-
-    if not (model is None and allow_none) and model not in MODELS:
-        raise InputError("model", f"{model!r} is not a model", f"give one of {', '.join(MODELS)}")
-
-
-#: Seeds are stored as SQLite integers: signed 64-bit.
-MAX_SEED = 2**63 - 1
+    check_model(model, allow_none=allow_none)
 
 
 def _check_seed(seed: Any) -> int | None:
     """A seed as a Python ``int`` in ``[0, 2^63)`` (``None`` stays ``None``: unseeded)."""
-    if seed is None:
-        return None
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise InputError("seed", f"{seed!r} is not a non-negative integer", "give e.g. 0")
-    if seed > MAX_SEED:
-        raise InputError(
-            "seed", f"{seed} does not fit the store's 64-bit integers", "give a seed below 2^63"
-        )
-    return int(seed)
+    return check_seed(seed, allow_none=True)
 
 
 def normalize_name(value: Any, what: str = "name") -> str:

@@ -1,0 +1,692 @@
+r"""The tap model family: modes, relaxation, creep and coloured noise, linear parts integrated out.
+
+Model (``PHYSICS.md`` sections 1, 5 and 7)
+    The free-oscillation window :math:`y_k`, :math:`t_k = k\Delta` (``TapData``), is
+
+    .. math::
+
+        y_k = \underbrace{\operatorname{Re}\!\big(w_1 z_1^k\big)}_{\text{mode 1}}
+            + \underbrace{\operatorname{Re}\!\big(w_3 z_3^k\big)}_{\text{mode 3}}
+            + \underbrace{a_R\, e^{-\lambda t_k}}_{\text{relaxation}}
+            + \underbrace{a_C\, e^{-\kappa t_k}}_{\text{creep}} + c + \varepsilon_k,
+
+    :math:`z_j = e^{(-\alpha_j + i\omega_j)\Delta}` (decay rate :math:`\alpha_j` [1/s],
+    damped angular frequency :math:`\omega_j` [rad/s]; :math:`\operatorname{Re}(w z^k) =
+    b_{\cos} e^{-\alpha t}\cos\omega t + b_{\sin} e^{-\alpha t}\sin\omega t` with
+    :math:`w = b_{\cos} - i b_{\sin}`), offset :math:`c`, and noise either white,
+    :math:`\varepsilon_k \sim \mathcal N(0, \sigma^2)`, or stationary AR(1),
+    :math:`\varepsilon_k = \rho\,\varepsilon_{k-1} + \eta_k`, :math:`\eta_k \sim
+    \mathcal N(0, \sigma^2)`. Which terms are present is a :class:`TapModel`:
+
+    * ``mode3``: ``"no"``; ``"shared"`` (:math:`\alpha_3 = \alpha_1`, the paper's
+      string: every mode decays at :math:`d/2M`); ``"own"`` (:math:`\alpha_3` free: the
+      exact layer's effective damping :math:`cB/(1+\omega^2B^2)` falls with frequency).
+      A centre tap excites odd modes; tensed, :math:`\omega_3/\omega_1 =
+      \sqrt{(1+9\Pi_T)/(1+\Pi_T)}` is 1.5-2.9, relaxed it coincides with mode 1.
+    * ``relaxation``: the real, non-oscillating root of the exact three-element layer's
+      cubic (rate near :math:`1/B`).
+    * ``creep``: a slow offset change (probe settling, tissue creep); with the constant
+      it spans both :math:`c + a(1 - e^{-\kappa t})` and a decaying offset, and for
+      small :math:`\kappa` a linear drift.
+    * ``noise``: ``"white"`` or ``"ar1"``.
+
+Nonlinear parameters :math:`\phi` (:attr:`TapModel.names`) and their proper priors (:class:`FamilyPrior`)
+    ``ln_beta``, ``ln_f_hz`` of mode 1 (:class:`~bayesmuscle.inference.tap_data.TapPrior`,
+    :math:`\alpha_1 = \beta f`, :math:`\omega_1 = 2\pi f`); ``ln_f3_ratio``
+    (:math:`\omega_3/\omega_1`, log-uniform on [1.2, 3.2]: separable from mode 1 and
+    up to the string's bound 3 plus damping); ``ln_alpha3_ratio``
+    (:math:`\alpha_3/\alpha_1`, log-uniform on [0.25, 2]); ``ln_relaxation_rate_per_s``
+    (:math:`\lambda`, log-uniform on [50, 3000] 1/s, at most :math:`1/\Delta`:
+    :math:`B` from 0.3 to 20 ms); ``ln_creep_rate_per_s`` (:math:`\kappa`, log-uniform on
+    [0.5, 50] 1/s: time constants 20 ms to 2 s, disjoint from the relaxation's);
+    ``rho`` (uniform on [-0.5, 0.98]). Every nonlinear prior is proper, so evidences of
+    different models compare.
+
+Linear parameters: a proper g-prior, integrated out exactly
+    The offset :math:`c` has a flat prior (it is in every model, so its constant cancels
+    in every Bayes factor) and :math:`\sigma` Jeffreys' :math:`1/\sigma` (likewise common).
+    The other ``p`` coefficients :math:`b` get Zellner's g-prior
+
+    .. math:: b \mid \sigma, \phi \sim \mathcal N\big(0,\; g\,\sigma^2
+              (\tilde X_c^T \tilde X_c)^{-1}\big), \qquad g = N,
+
+    :math:`\tilde X_c` the prewhitened columns centred against the prewhitened constant:
+    the unit-information prior (Kass & Wasserman 1995; Liang et al. 2008, JASA 103:410),
+    proper, scaled to the data and invariant to the units of ``y`` and to the phase
+    convention of each mode (it sees only the span of the columns). With
+    :math:`\tilde y = P y` (:math:`P` the AR(1) prewhitening matrix,
+    :math:`P^T P = Q`, :math:`|P| = \sqrt{1-\rho^2}`; :math:`Q = I`, white),
+    :math:`S_0 = \tilde y_c^T \tilde y_c` and :math:`R = \tilde y_c^T \tilde X_c
+    (\tilde X_c^T\tilde X_c)^{-1}\tilde X_c^T \tilde y_c`, integrating :math:`c`, ``b`` and
+    :math:`\sigma` gives in closed form
+
+    .. math::
+
+        \ln p(y \mid \phi) = \ln\Gamma\!\big(\tfrac{N-1}{2}\big) - \ln 2
+          - \tfrac{N-1}{2}\ln\pi + \tfrac12\ln(1-\rho^2) - \tfrac12\ln(1^T Q 1)
+          - \tfrac p2 \ln(1+g) - \tfrac{N-1}{2}\ln\Big(S_0 - \tfrac{g}{1+g} R\Big).
+
+    The conditionals are exact too: :math:`\sigma^2 \mid \phi, y \sim
+    \text{Inv-Gamma}((N-1)/2, S/2)` with :math:`S = S_0 - gR/(1+g)`,
+    :math:`b \mid \sigma, \phi, y \sim \mathcal N(\tfrac{g}{1+g}\hat b,
+    \tfrac{g}{1+g}\sigma^2 (\tilde X_c^T\tilde X_c)^{-1})`, :math:`c \mid b, \sigma
+    \sim \mathcal N((1^TQ(y - Xb))/(1^TQ1), \sigma^2/(1^TQ1))`.
+
+Closed forms after prewhitening
+    :math:`Q` is tridiagonal (:math:`Q_{00} = Q_{N-1,N-1} = 1`, :math:`1+\rho^2` inside,
+    :math:`-\rho` off the diagonal), so for geometric columns :math:`u_k = z_a^k`,
+    :math:`v_k = z_b^k` with :math:`q = z_a z_b`
+
+    .. math::
+
+        u^T Q v = (1+\rho^2) S_N(q) - \rho^2 (1 + q^{N-1}) - \rho (z_a + z_b) S_{N-1}(q),
+        \qquad S_n(q) = \sum_{k<n} q^k = \frac{\operatorname{expm1}(n\ln q)}
+        {\operatorname{expm1}(\ln q)},
+
+    and with :math:`H(z) = \sum_k y_k z^k` (one blocked matrix product per root, shared
+    by every :math:`\rho`)
+
+    .. math::
+
+        u^T Q y = (1+\rho^2) H - \rho^2 (y_0 + z^{N-1} y_{N-1})
+                  - \rho \big(z^{-1}(H - y_0) + z (H - z^{N-1} y_{N-1})\big),
+
+    :math:`y^TQy = (1+\rho^2)\sum y_k^2 - \rho^2(y_0^2 + y_{N-1}^2) - 2\rho\sum
+    y_ky_{k+1}`. Real and imaginary parts of :math:`z^k` follow from :math:`u^TQv` and
+    :math:`u^TQ\bar v`. Cost per parameter point: ``O(sqrt N)`` exponentials per root and
+    a ``p x p`` Cholesky factorisation, vectorised over batches of points.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, Literal, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.special import gammaln
+
+from .tap_data import TapData, TapPrior
+
+__all__ = [
+    "FamilyConditional",
+    "FamilyPrior",
+    "TapModel",
+    "family_conditional",
+    "family_log_marginal",
+    "family_mean_signal",
+    "family_roots",
+    "innovations",
+]
+
+_TWO_PI = 2.0 * math.pi
+Mode3 = Literal["no", "shared", "own"]
+Noise = Literal["white", "ar1"]
+
+
+@dataclass(frozen=True)
+class TapModel:
+    """One member of the tap model family (module docstring).
+
+    Parameters
+    ----------
+    mode3 : {"no", "shared", "own"}, default "no"
+        Third mode absent, with mode 1's decay rate, or with its own.
+    relaxation : bool, default False
+        The exact layer's real root (a fast exponential).
+    creep : bool, default False
+        A slow exponential offset change.
+    noise : {"white", "ar1"}, default "white"
+        Noise model.
+    """
+
+    mode3: Mode3 = "no"
+    relaxation: bool = False
+    creep: bool = False
+    noise: Noise = "white"
+
+    def __post_init__(self) -> None:
+        if self.mode3 not in ("no", "shared", "own"):
+            raise ValueError("mode3 must be 'no', 'shared' or 'own'")
+        if self.noise not in ("white", "ar1"):
+            raise ValueError("noise must be 'white' or 'ar1'")
+        object.__setattr__(self, "relaxation", bool(self.relaxation))
+        object.__setattr__(self, "creep", bool(self.creep))
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Names of the nonlinear parameters :math:`\\phi`, in order."""
+        out = ["ln_beta", "ln_f_hz"]
+        if self.mode3 != "no":
+            out.append("ln_f3_ratio")
+        if self.mode3 == "own":
+            out.append("ln_alpha3_ratio")
+        if self.relaxation:
+            out.append("ln_relaxation_rate_per_s")
+        if self.creep:
+            out.append("ln_creep_rate_per_s")
+        if self.noise == "ar1":
+            out.append("rho")
+        return tuple(out)
+
+    @property
+    def dim(self) -> int:
+        """Number of nonlinear parameters."""
+        return len(self.names)
+
+    @property
+    def root_is_complex(self) -> tuple[bool, ...]:
+        """One entry per geometric component (without the offset): oscillating or real."""
+        return (True,) * (1 + (self.mode3 != "no")) + (False,) * (self.relaxation + self.creep)
+
+    @property
+    def n_linear(self) -> int:
+        """``p``: linear coefficients under the g-prior (all but the offset)."""
+        return sum(2 if c else 1 for c in self.root_is_complex)
+
+    @property
+    def linear_names(self) -> tuple[str, ...]:
+        """Names of the linear coefficients, offset last [m/s^2]."""
+        out = ["b_cos_m_s2", "b_sin_m_s2"]
+        if self.mode3 != "no":
+            out += ["b3_cos_m_s2", "b3_sin_m_s2"]
+        if self.relaxation:
+            out.append("relaxation_amplitude_m_s2")
+        if self.creep:
+            out.append("creep_amplitude_m_s2")
+        return (*out, "offset_m_s2")
+
+    @property
+    def descriptor(self) -> str:
+        """Short description, e.g. ``"modes=1+3,decay3=own,relaxation=no,creep=yes,noise=ar1"``."""
+        modes = "modes=1" if self.mode3 == "no" else f"modes=1+3,decay3={self.mode3}"
+        yn = {True: "yes", False: "no"}
+        return f"{modes},relaxation={yn[self.relaxation]},creep={yn[self.creep]},noise={self.noise}"
+
+    @classmethod
+    def from_descriptor(cls, text: str) -> TapModel:
+        """Inverse of :attr:`descriptor`."""
+        items = dict(part.split("=", 1) for part in text.split(",") if "=" in part)
+        mode3 = "no" if items.get("modes", "1") == "1" else items.get("decay3", "shared")
+        return cls(
+            mode3,  # type: ignore[arg-type]
+            items.get("relaxation", "no") == "yes",
+            items.get("creep", "no") == "yes",
+            items.get("noise", "white"),  # type: ignore[arg-type]
+        )
+
+    def replace(self, **changes: Any) -> TapModel:
+        """A copy with some fields changed."""
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class FamilyPrior:
+    """Proper priors of the nonlinear parameters of every :class:`TapModel` (module docstring).
+
+    Parameters
+    ----------
+    mode1 : TapPrior
+        Decrement and damped frequency of mode 1.
+    f3_ratio : (float, float), default (1.2, 3.2)
+        Bounds of :math:`\\omega_3/\\omega_1` (log-uniform).
+    alpha3_ratio : (float, float), default (0.25, 2.0)
+        Bounds of :math:`\\alpha_3/\\alpha_1` (log-uniform; ``mode3="own"``).
+    relaxation_rate_per_s : (float, float), default (50, 3000)
+        Bounds of the relaxation rate :math:`\\lambda` [1/s] (log-uniform; capped at
+        the sampling rate).
+    creep_rate_per_s : (float, float), default (0.5, 50)
+        Bounds of the creep rate :math:`\\kappa` [1/s] (log-uniform).
+    rho : (float, float), default (-0.5, 0.98)
+        Bounds of the AR(1) coefficient (uniform).
+    """
+
+    mode1: TapPrior = TapPrior()
+    f3_ratio: tuple[float, float] = (1.2, 3.2)
+    alpha3_ratio: tuple[float, float] = (0.25, 2.0)
+    relaxation_rate_per_s: tuple[float, float] = (50.0, 3000.0)
+    creep_rate_per_s: tuple[float, float] = (0.5, 50.0)
+    rho: tuple[float, float] = (-0.5, 0.98)
+
+    def __post_init__(self) -> None:
+        for name in ("f3_ratio", "alpha3_ratio", "relaxation_rate_per_s", "creep_rate_per_s"):
+            lo, hi = (float(v) for v in getattr(self, name))
+            if not (0 < lo < hi < math.inf):
+                raise ValueError(f"{name} bounds must satisfy 0 < low < high")
+            object.__setattr__(self, name, (lo, hi))
+        lo, hi = (float(v) for v in self.rho)
+        if not (-1 < lo < hi < 1):
+            raise ValueError("rho bounds must satisfy -1 < low < high < 1")
+        object.__setattr__(self, "rho", (lo, hi))
+
+    def bounds(self, model: TapModel, dt_s: float) -> NDArray[np.float64]:
+        """Box of :math:`\\phi` for ``model``, shape ``(2, dim)`` (rows low, high)."""
+        lb = self.mode1.log_bounds
+        lo, hi = [lb[0, 0], lb[0, 1]], [lb[1, 0], lb[1, 1]]
+        logs = []
+        if model.mode3 != "no":
+            logs.append(self.f3_ratio)
+        if model.mode3 == "own":
+            logs.append(self.alpha3_ratio)
+        if model.relaxation:
+            r_lo, r_hi = self.relaxation_rate_per_s
+            logs.append((r_lo, max(min(r_hi, 1.0 / dt_s), 1.5 * r_lo)))
+        if model.creep:
+            logs.append(self.creep_rate_per_s)
+        for a, b in logs:
+            lo.append(math.log(a))
+            hi.append(math.log(b))
+        if model.noise == "ar1":
+            lo.append(self.rho[0])
+            hi.append(self.rho[1])
+        return np.array([lo, hi])
+
+    def log_density(self, model: TapModel, phi: ArrayLike, dt_s: float) -> NDArray[np.float64]:
+        """Normalised log prior density of :math:`\\phi`, ``-inf`` outside the box.
+
+        Uniform in every coordinate of :math:`\\phi` (log-uniform in the rates and
+        ratios) except ``(ln beta, ln f)``, which follow :attr:`mode1`.
+        """
+        x = np.asarray(phi, dtype=float)
+        box = self.bounds(model, dt_s)
+        inside = np.all((x >= box[0]) & (x <= box[1]), axis=-1)
+        out = self.mode1.log_density_theta(x[..., :2])
+        out = out - float(np.sum(np.log(box[1, 2:] - box[0, 2:])))
+        return np.where(inside, out, -np.inf)
+
+
+# ---------------------------------------------------------------------------
+# roots and the prewhitened normal equations
+# ---------------------------------------------------------------------------
+
+
+def family_roots(model: TapModel, phi: ArrayLike) -> tuple[NDArray, NDArray]:
+    r"""Continuous-time roots :math:`s_j = -\alpha_j + i\omega_j` [1/s] and the AR(1) coefficient.
+
+    Parameters
+    ----------
+    model : TapModel
+    phi : array_like, shape ``(K, dim)``
+
+    Returns
+    -------
+    s : numpy.ndarray
+        Shape ``(K, n_roots)`` complex: mode 1, [mode 3], [relaxation], [creep].
+    rho : numpy.ndarray
+        Shape ``(K,)`` (zeros for white noise).
+    """
+    x = np.atleast_2d(np.asarray(phi, dtype=float))
+    names = model.names
+    f1 = np.exp(x[:, 1])
+    alpha1 = np.exp(x[:, 0]) * f1
+    omega1 = _TWO_PI * f1
+    cols = [-alpha1 + 1j * omega1]
+    if model.mode3 != "no":
+        omega3 = omega1 * np.exp(x[:, names.index("ln_f3_ratio")])
+        alpha3 = alpha1
+        if model.mode3 == "own":
+            alpha3 = alpha1 * np.exp(x[:, names.index("ln_alpha3_ratio")])
+        cols.append(-alpha3 + 1j * omega3)
+    if model.relaxation:
+        cols.append(-np.exp(x[:, names.index("ln_relaxation_rate_per_s")]) + 0j)
+    if model.creep:
+        cols.append(-np.exp(x[:, names.index("ln_creep_rate_per_s")]) + 0j)
+    rho = x[:, names.index("rho")] if model.noise == "ar1" else np.zeros(x.shape[0])
+    return np.stack(cols, axis=1), rho
+
+
+def _qform(
+    lq: NDArray, ea: NDArray, eb: NDArray, la_last: NDArray, rho: NDArray, n: int
+) -> NDArray:
+    """:math:`u^T Q v` for :math:`u_k = z_a^k`, :math:`v_k = z_b^k` (module docstring).
+
+    ``lq`` is :math:`\ln(z_a z_b)`, ``ea``, ``eb`` are :math:`z_a, z_b` and ``la_last``
+    :math:`(z_a z_b)^{N-1}`; ``rho`` broadcasts against them.
+    """
+    den = np.expm1(lq)
+    zero = den == 0
+    safe = np.where(zero, 1.0, den)
+    q = den + 1.0
+    geo_n1 = np.where(zero, n - 1, (la_last - 1.0) / safe)  # sum_{k<N-1} q^k
+    geo_n = 1.0 + q * geo_n1
+    r2 = rho * rho
+    return (1.0 + r2) * geo_n - r2 * (1.0 + la_last) - rho * (ea + eb) * geo_n1
+
+
+def _powers(ls: NDArray, data: TapData) -> tuple[NDArray, NDArray]:
+    """:func:`~bayesmuscle.inference.tap_data.block_powers` by running products.
+
+    Two exponentials per root instead of ``B + J``; the running products lose at most
+    ``(B + J)`` ulps.
+    """
+    bn, jn = data.block.shape
+    zr = np.empty((ls.size, bn), dtype=complex)
+    zr[:, 0] = 1.0
+    zr[:, 1:] = np.exp(ls)[:, None]
+    np.cumprod(zr, axis=1, out=zr)
+    zj = np.empty((ls.size, jn), dtype=complex)
+    zj[:, 0] = 1.0
+    zj[:, 1:] = np.exp(bn * ls)[:, None]
+    np.cumprod(zj, axis=1, out=zj)
+    return zr, zj
+
+
+class _Normal(NamedTuple):
+    """Prewhitened normal equations at a batch of points (offset column last)."""
+
+    gram: NDArray  # (K, m, m)
+    rhs: NDArray  # (K, m)
+    yqy: NDArray  # (K,)
+    rho: NDArray  # (K,)
+    ok: NDArray  # (K,) bool
+
+
+class _Layout(NamedTuple):
+    """Index maps from root pairs to the Gram matrix of one model (offset last)."""
+
+    pa: NDArray  # root index a of each pair a <= b (offset root = n_roots)
+    pb: NDArray
+    dest: NDArray  # flat destinations in the (m, m) matrix of the 4 combinations
+    src: NDArray  # source columns in the stacked (4 * n_pairs) combinations
+    cols: NDArray  # kept columns of the (2 R) real/imaginary layout
+    m: int
+
+
+_LAYOUTS: dict[tuple[bool, ...], _Layout] = {}
+
+
+def _layout(is_c: tuple[bool, ...]) -> _Layout:
+    if is_c in _LAYOUTS:
+        return _LAYOUTS[is_c]
+    flags = (*is_c, False)  # the offset is a real root z = 1
+    r = len(flags)
+    # kept columns: Re of every root, Im of oscillating ones; position in the model order
+    order = []
+    for a, c in enumerate(flags):
+        order.append(2 * a)
+        if c:
+            order.append(2 * a + 1)
+    pos = {col: i for i, col in enumerate(order)}
+    m = len(order)
+    pa, pb, dest, src = [], [], [], []
+    n_pairs = r * (r + 1) // 2
+    k = 0
+    for a in range(r):
+        for b in range(a, r):
+            pa.append(a)
+            pb.append(b)
+            # combinations: 0 ReRe, 1 ReIm, 2 ImRe, 3 ImIm (rows a, columns b)
+            for comb, (da, db) in enumerate(((0, 0), (0, 1), (1, 0), (1, 1))):
+                ra, cb = 2 * a + da, 2 * b + db
+                if ra in pos and cb in pos:
+                    for i, j in {(pos[ra], pos[cb]), (pos[cb], pos[ra])}:
+                        dest.append(i * m + j)
+                        src.append(comb * n_pairs + k)
+            k += 1
+    out = _Layout(np.array(pa), np.array(pb), np.array(dest), np.array(src), np.array(order), m)
+    _LAYOUTS[is_c] = out
+    return out
+
+
+def _normal_equations(model: TapModel, phi: NDArray, data: TapData) -> _Normal:
+    s, rho = family_roots(model, phi)
+    k_pts, n_roots = s.shape
+    n, dt = data.n, data.dt_s
+    is_c = model.root_is_complex
+    lay = _layout(is_c)
+    ok = np.all(np.isfinite(s), axis=1) & (np.abs(rho) < 1.0)
+    ok &= np.all((s.imag * dt < math.pi) & ((s.imag > 0) | ~np.array(is_c)), axis=1)
+    ok &= np.all(-s.real * dt * n < 700.0, axis=1) & np.all(s.real <= 0, axis=1)
+    s = np.where(ok[:, None], s, -1.0 + 1.0j)
+    ls = s * dt  # ln z
+    zr, zj = _powers(ls.ravel(), data)
+    h = np.sum(zj * (zr @ data.block), axis=1).reshape(k_pts, n_roots)  # sum_k y_k z^k
+    y0, yl = float(data.acceleration_m_s2[0]), float(data.acceleration_m_s2[-1])
+    r2 = (rho * rho)[:, None]
+    r1 = rho[:, None]
+    z = np.exp(ls)
+    zl = np.exp((n - 1) * ls)
+    t = (1 + r2) * h - r2 * (y0 + zl * yl) - r1 * ((h - y0) / z + z * (h - zl * yl))
+    h1 = (1 - rho) ** 2 * data.y_sum + rho * (1 - rho) * (y0 + yl)  # offset: z = 1
+    rhs2 = np.empty((k_pts, 2 * n_roots + 2))
+    rhs2[:, 0:-2:2] = t.real
+    rhs2[:, 1:-2:2] = t.imag
+    rhs2[:, -2] = h1
+    rhs2[:, -1] = 0.0
+    ls_all = np.concatenate([ls, np.zeros((k_pts, 1), complex)], axis=1)
+    z_all = np.concatenate([z, np.ones((k_pts, 1))], axis=1)
+    zl_all = np.concatenate([zl, np.ones((k_pts, 1))], axis=1)
+    la, lb = ls_all[:, lay.pa], ls_all[:, lay.pb]
+    za, zb = z_all[:, lay.pa], z_all[:, lay.pb]
+    wa, wb = zl_all[:, lay.pa], zl_all[:, lay.pb]
+    both = _qform(
+        np.concatenate([la + lb, la + np.conj(lb)], 1),
+        np.concatenate([za, za], 1),
+        np.concatenate([zb, np.conj(zb)], 1),
+        np.concatenate([wa * wb, wa * np.conj(wb)], 1),
+        rho[:, None],
+        n,
+    )
+    p, pc = np.split(both, 2, axis=1)
+    combs = 0.5 * np.concatenate(
+        [p.real + pc.real, p.imag - pc.imag, p.imag + pc.imag, pc.real - p.real], axis=1
+    )
+    gram = np.empty((k_pts, lay.m * lay.m))
+    gram[:, lay.dest] = combs[:, lay.src]
+    yqy = (1 + rho * rho) * data.yy - rho * rho * (y0 * y0 + yl * yl) - 2 * rho * data.y_lag1
+    return _Normal(gram.reshape(k_pts, lay.m, lay.m), rhs2[:, lay.cols], yqy, rho, ok)
+
+
+class _Centred(NamedTuple):
+    a11: NDArray  # (K,) 1^T Q 1
+    ax: NDArray  # (K, p) X^T Q 1
+    chol: NDArray  # (K, p, p) Cholesky factor of the scaled centred Gram matrix
+    scale: NDArray  # (K, p) column scales
+    bhat: NDArray  # (K, p) least-squares coefficients of the centred problem
+    s0: NDArray  # (K,)
+    explained: NDArray  # (K,) R
+    ok: NDArray  # (K,)
+
+
+def _centre(ne: _Normal) -> _Centred:
+    gram, rhs = ne.gram, ne.rhs
+    a11 = gram[:, -1, -1]
+    ax = gram[:, :-1, -1]
+    ac = gram[:, :-1, :-1] - ax[:, :, None] * ax[:, None, :] / a11[:, None, None]
+    hc = rhs[:, :-1] - ax * (rhs[:, -1] / a11)[:, None]
+    s0 = ne.yqy - rhs[:, -1] ** 2 / a11
+    ok = ne.ok & (a11 > 0)
+    diag = np.einsum("kii->ki", ac)
+    ok &= np.all(diag > 0, axis=1)
+    scale = np.sqrt(np.where(ok[:, None], diag, 1.0))
+    acs = ac / (scale[:, :, None] * scale[:, None, :])
+    p = acs.shape[1]
+    acs = np.where(ok[:, None, None], acs, np.eye(p))
+    try:
+        chol = np.linalg.cholesky(acs)
+    except np.linalg.LinAlgError:
+        chol = np.empty_like(acs)
+        for i in range(acs.shape[0]):
+            try:
+                chol[i] = np.linalg.cholesky(acs[i])
+            except np.linalg.LinAlgError:
+                chol[i] = np.eye(p)
+                ok[i] = False
+    hs = hc / scale
+    u = _solve_lower(chol, hs)
+    explained = np.sum(u * u, axis=1)
+    bs = _solve_upper(chol, u)
+    return _Centred(a11, ax, chol, scale, bs / scale, s0, explained, ok & (s0 > 0))
+
+
+def _solve_lower(chol: NDArray, b: NDArray) -> NDArray:
+    return np.linalg.solve(chol, b[..., None])[..., 0]
+
+
+def _solve_upper(chol: NDArray, b: NDArray) -> NDArray:
+    return np.linalg.solve(np.swapaxes(chol, -1, -2), b[..., None])[..., 0]
+
+
+def _g(data: TapData) -> float:
+    """The g-prior's ``g``: the unit-information choice ``g = N``."""
+    return float(data.n)
+
+
+def family_log_marginal(model: TapModel, phi: ArrayLike, data: TapData) -> NDArray[np.float64]:
+    r"""Log marginal likelihood :math:`\ln p(y \mid \phi)` of a family member (module docstring).
+
+    The offset (flat), the other linear coefficients (g-prior) and the noise sd
+    (Jeffreys) are integrated out exactly; the constant depends on ``N`` only, so values
+    of different models on the same window compare.
+
+    Parameters
+    ----------
+    model : TapModel
+    phi : array_like, shape ``(K, dim)`` or ``(dim,)``
+        Nonlinear parameters in the order of :attr:`TapModel.names`.
+    data : TapData
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(K,)``; ``-inf`` where the parameters are invalid (beyond Nyquist,
+        ``|rho| >= 1``, a degenerate basis).
+    """
+    x = np.atleast_2d(np.asarray(phi, dtype=float))
+    if x.shape[1] != model.dim:
+        raise ValueError(f"phi must have {model.dim} columns for {model.descriptor}")
+    ne = _normal_equations(model, x, data)
+    c = _centre(ne)
+    n = data.n
+    g = _g(data)
+    s = c.s0 - g / (1.0 + g) * c.explained
+    ok = c.ok & (s > 0)
+    const = gammaln(0.5 * (n - 1)) - math.log(2.0) - 0.5 * (n - 1) * math.log(math.pi)
+    const -= 0.5 * model.n_linear * math.log1p(g)
+    out = np.full(x.shape[0], -np.inf)
+    rho = ne.rho[ok]
+    out[ok] = (
+        const + 0.5 * np.log1p(-rho * rho) - 0.5 * np.log(c.a11[ok]) - 0.5 * (n - 1) * np.log(s[ok])
+    )
+    return out
+
+
+class FamilyConditional(NamedTuple):
+    r"""The exact conditional of the linear parameters and the noise given :math:`\phi`.
+
+    Attributes
+    ----------
+    coef : numpy.ndarray
+        Posterior mean of the linear coefficients given :math:`\phi`, shape ``(K, p+1)``,
+        order :attr:`TapModel.linear_names` (offset last) [m/s^2].
+    scale_s : numpy.ndarray
+        :math:`S = S_0 - gR/(1+g)`, shape ``(K,)``: :math:`\sigma^2 \sim
+        \text{Inv-Gamma}(\text{dof}/2, S/2)`.
+    dof : int
+        ``N - 1``.
+    shrink : float
+        :math:`g/(1+g)`.
+    chol, scale, a11, ax : numpy.ndarray
+        Factors of the centred Gram matrix, for the draws of :func:`draw_linear`.
+    rho : numpy.ndarray
+        AR(1) coefficient per point (zeros for white noise).
+    """
+
+    coef: NDArray[np.float64]
+    scale_s: NDArray[np.float64]
+    dof: int
+    shrink: float
+    chol: NDArray[np.float64]
+    scale: NDArray[np.float64]
+    a11: NDArray[np.float64]
+    ax: NDArray[np.float64]
+    rhs_offset: NDArray[np.float64]
+    rho: NDArray[np.float64]
+
+
+def family_conditional(model: TapModel, phi: ArrayLike, data: TapData) -> FamilyConditional:
+    """The exact conditional of the linear part at each point (:class:`FamilyConditional`)."""
+    x = np.atleast_2d(np.asarray(phi, dtype=float))
+    ne = _normal_equations(model, x, data)
+    c = _centre(ne)
+    g = _g(data)
+    shrink = g / (1.0 + g)
+    b = shrink * c.bhat
+    offset = (ne.rhs[:, -1] - np.sum(c.ax * b, axis=1)) / c.a11
+    s = c.s0 - shrink * c.explained
+    return FamilyConditional(
+        np.concatenate([b, offset[:, None]], axis=1), s, data.n - 1, shrink, c.chol, c.scale,
+        c.a11, c.ax, ne.rhs[:, -1], ne.rho,
+    )  # fmt: skip
+
+
+def draw_linear(
+    cond: FamilyConditional, gen: np.random.Generator
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Exact draws of the innovation sd and the linear coefficients given each point.
+
+    Returns
+    -------
+    sigma : numpy.ndarray
+        Innovation sd :math:`\\sigma` [m/s^2], shape ``(K,)`` (the noise sd for white
+        noise; the stationary sd is :math:`\\sigma/\\sqrt{1-\\rho^2}`).
+    coef : numpy.ndarray
+        Shape ``(K, p+1)``, offset last [m/s^2].
+    """
+    k = cond.coef.shape[0]
+    p = cond.chol.shape[1]
+    sigma2 = cond.scale_s / gen.chisquare(cond.dof, size=k)
+    z = gen.standard_normal((k, p))
+    # b = mean + sqrt(shrink) sigma D^-1 L^-T z  (centred Gram = D L L^T D)
+    dev = _solve_upper(cond.chol, z) / cond.scale
+    b = cond.coef[:, :-1] + np.sqrt(cond.shrink * sigma2)[:, None] * dev
+    mean_c = (cond.rhs_offset - np.sum(cond.ax * b, axis=1)) / cond.a11
+    c = mean_c + np.sqrt(sigma2 / cond.a11) * gen.standard_normal(k)
+    return np.sqrt(sigma2), np.concatenate([b, c[:, None]], axis=1)
+
+
+def family_mean_signal(
+    model: TapModel, phi: ArrayLike, coef: ArrayLike, data: TapData
+) -> NDArray[np.float64]:
+    """The model's noise-free window at each point: shape ``(K, N)`` [m/s^2].
+
+    Parameters
+    ----------
+    model : TapModel
+    phi : array_like, shape ``(K, dim)``
+    coef : array_like, shape ``(K, p+1)``
+        Linear coefficients, offset last (:attr:`TapModel.linear_names`).
+    data : TapData
+    """
+    x = np.atleast_2d(np.asarray(phi, dtype=float))
+    b = np.atleast_2d(np.asarray(coef, dtype=float))
+    s, _ = family_roots(model, x)
+    k_pts = x.shape[0]
+    bn, jn = data.block.shape
+    mu = np.zeros((k_pts, jn, bn))
+    col = 0
+    for j, is_c in enumerate(model.root_is_complex):
+        w = b[:, col] - 1j * b[:, col + 1] if is_c else b[:, col] + 0j
+        col += 2 if is_c else 1
+        zr, zj = _powers(s[:, j] * data.dt_s, data)
+        u = w[:, None] * zj
+        mu += u.real[:, :, None] * zr.real[:, None, :]
+        mu -= u.imag[:, :, None] * zr.imag[:, None, :]
+    out = mu.reshape(k_pts, -1)[:, : data.n]
+    out += b[:, -1:]
+    return out
+
+
+def innovations(residual: ArrayLike, rho: float) -> NDArray[np.float64]:
+    r"""Prewhitened residuals: :math:`e_0 = \sqrt{1-\rho^2}\,r_0`, :math:`e_k = r_k - \rho r_{k-1}`.
+
+    Independent :math:`\mathcal N(0, \sigma^2)` under the AR(1) model (``rho = 0``:
+    the residuals themselves). Works on the last axis.
+    """
+    r = np.asarray(residual, dtype=float)
+    e = np.empty_like(r)
+    e[..., 0] = math.sqrt(1.0 - rho * rho) * r[..., 0]
+    e[..., 1:] = r[..., 1:] - rho * r[..., :-1]
+    return e

@@ -1,0 +1,494 @@
+r"""Fitting the tap model family and choosing a model per tap by its Laplace evidence.
+
+Fit of one model (:func:`fit_model`)
+    The posterior mode of the nonlinear parameters :math:`\phi` (``tap_family``) by a
+    batched Newton method: each iteration evaluates the log marginal likelihood on a
+    finite-difference stencil of :math:`d^2 + d + 1` points in one vectorised call
+    (centre, :math:`\pm h_i e_i`, :math:`\pm(h_ie_i + h_je_j)`), takes the gradient and
+    Hessian from it, steps along the (eigenvalue-floored) Newton direction with a
+    three-point line search, and re-scales the steps to half the current posterior
+    standard deviations. The Hessian at the mode, taken on the posterior's own scale,
+    gives the Laplace covariance :math:`\Sigma = (-\nabla^2 \ln p)^{-1}`.
+
+Criterion: the Laplace evidence
+    .. math::
+
+        \ln Z_M \approx \ln p(y\mid\hat\phi, M) + \ln p(\hat\phi\mid M)
+            + \tfrac d2\ln 2\pi + \tfrac12\ln|\Sigma| + \ln P_{\text{box}},
+
+    with the proper priors of :class:`~bayesmuscle.inference.tap_family.FamilyPrior` and
+    the g-prior on the linear parameters (:func:`~bayesmuscle.inference.tap_family.
+    family_log_marginal`); :math:`P_{\text{box}}` is the mass of the Gaussian inside the
+    prior box (product over the coordinates; it matters only for a mode at a bound).
+    Every model has the same prior probability, so the model of highest evidence is the
+    most probable one; it is chosen.
+
+Search (:func:`select_model`)
+    Forward selection from the one-mode white-noise model, at most
+    :data:`MAX_ROUNDS` rounds. In each round the residuals of the current model screen
+    the terms not yet in it, each by a cheap score statistic on the prewhitened
+    residuals: the lag-1 autocorrelation (noise), the periodogram against a damped
+    complex exponential in ``[1.2, 3.2] x f1`` (mode 3, both decay options), and the
+    reduction of the residual sum of squares by one exponential column from a grid
+    (relaxation, creep). Screened terms are fitted (from the current mode and the
+    screen's estimate) and the one that raises the evidence most is added; the search
+    stops when none raises it. Screening thresholds (:data:`SCREEN`) are below the
+    evidence's own Occam penalty, so they only spare fits that could not win. A clean
+    tap costs one fit.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.special import ndtr
+
+from .tap_data import TapData
+from .tap_family import (
+    FamilyPrior,
+    TapModel,
+    family_conditional,
+    family_log_marginal,
+    family_mean_signal,
+    innovations,
+)
+
+__all__ = [
+    "MAX_ROUNDS",
+    "SCREEN",
+    "ModelFit",
+    "Selection",
+    "fit_model",
+    "log_posterior_function",
+    "select_model",
+]
+
+_TWO_PI = 2.0 * math.pi
+#: Largest number of forward-selection rounds (terms added).
+MAX_ROUNDS = 4
+#: Screening thresholds: score statistics (chi-square-like, in units of the noise
+#: variance) a term must exceed to be fitted, and the lag-1 autocorrelation (times
+#: sqrt N) for the AR(1) noise model.
+SCREEN = {"mode3": 12.0, "relaxation": 8.0, "creep": 8.0, "rho_z": 3.0}
+#: Newton iterations per fit, and the convergence tolerance on the predicted gain [nats].
+MAX_NEWTON = 30
+GAIN_TOL = 1e-4
+#: Typical posterior standard deviations, the first finite-difference steps of a
+#: coordinate that has no estimate yet.
+_FIRST_STEP = {
+    "ln_beta": 0.02,
+    "ln_f_hz": 0.003,
+    "ln_f3_ratio": 0.01,
+    "ln_alpha3_ratio": 0.1,
+    "ln_relaxation_rate_per_s": 0.1,
+    "ln_creep_rate_per_s": 0.2,
+    "rho": 0.02,
+}
+
+
+class ModelFit(NamedTuple):
+    """The Laplace approximation of one model's posterior of :math:`\\phi`.
+
+    Attributes
+    ----------
+    model : TapModel
+    phi : numpy.ndarray
+        Posterior mode, shape ``(dim,)`` (order :attr:`TapModel.names`).
+    cov : numpy.ndarray
+        Laplace covariance, shape ``(dim, dim)``.
+    log_post : float
+        :math:`\\ln p(y\\mid\\hat\\phi) + \\ln p(\\hat\\phi)` (normalised prior).
+    log_evidence : float
+        Laplace evidence (module docstring).
+    n_evals : int
+        Log-likelihood evaluations spent.
+    converged : bool
+        Newton's predicted gain fell below :data:`GAIN_TOL` at a negative-definite Hessian.
+    """
+
+    model: TapModel
+    phi: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    log_post: float
+    log_evidence: float
+    n_evals: int
+    converged: bool
+
+    @property
+    def sd(self) -> NDArray[np.float64]:
+        """Laplace standard deviations of :math:`\\phi`."""
+        return np.sqrt(np.diag(self.cov))
+
+
+def _smooth_log_prior(prior: FamilyPrior, phi: NDArray) -> NDArray:
+    """The prior's log density without its box (smooth: for finite differences)."""
+    if prior.mode1.shape == "log-uniform":
+        return np.zeros(phi.shape[0])
+    return phi[:, 0] + phi[:, 1]
+
+
+def log_posterior_function(
+    model: TapModel, data: TapData, prior: FamilyPrior
+) -> Callable[[NDArray], NDArray]:
+    """Vectorised :math:`\\ln p(y\\mid\\phi) + \\ln p(\\phi)` (normalised; ``-inf`` outside the box)."""
+    box = prior.bounds(model, data.dt_s)
+
+    def log_prob(phi: NDArray) -> NDArray:
+        x = np.atleast_2d(phi)
+        inside = np.all((x >= box[0]) & (x <= box[1]), axis=1)
+        out = np.full(x.shape[0], -np.inf)
+        if inside.any():
+            xi = x[inside]
+            out[inside] = family_log_marginal(model, xi, data) + prior.log_density(
+                model, xi, data.dt_s
+            )
+        return out
+
+    return log_prob
+
+
+def _stencil(d: int) -> NDArray:
+    rows = [np.zeros(d)]
+    eye = np.eye(d)
+    rows += list(eye) + list(-eye)
+    for i in range(d):
+        for j in range(i + 1, d):
+            rows.append(eye[i] + eye[j])
+            rows.append(-eye[i] - eye[j])
+    return np.array(rows)
+
+
+_STENCILS = {d: _stencil(d) for d in range(1, 9)}
+
+
+def _derivatives(fv: NDArray, h: NDArray) -> tuple[NDArray, NDArray]:
+    """Gradient and Hessian from the values on :func:`_stencil` with steps ``h``."""
+    d = h.size
+    f0, fp, fm = fv[0], fv[1 : 1 + d], fv[1 + d : 1 + 2 * d]
+    grad = (fp - fm) / (2 * h)
+    hess = np.diag((fp + fm - 2 * f0) / (h * h))
+    k = 1 + 2 * d
+    for i in range(d):
+        for j in range(i + 1, d):
+            fpp, fmm = fv[k], fv[k + 1]
+            k += 2
+            hij = (fpp + fmm - fp[i] - fm[i] - fp[j] - fm[j] + 2 * f0) / (2 * h[i] * h[j])
+            hess[i, j] = hess[j, i] = hij
+    return grad, hess
+
+
+def fit_model(
+    model: TapModel,
+    data: TapData,
+    prior: FamilyPrior,
+    start: NDArray,
+    step: NDArray | None = None,
+) -> ModelFit:
+    """Posterior mode and Laplace approximation of one model (module docstring).
+
+    Parameters
+    ----------
+    model : TapModel
+    data : TapData
+    prior : FamilyPrior
+    start : numpy.ndarray
+        Starting point, shape ``(dim,)`` (clipped into the prior box).
+    step : numpy.ndarray, optional
+        First finite-difference steps (about half the posterior sd; default from
+        typical values).
+
+    Returns
+    -------
+    ModelFit
+    """
+    d = model.dim
+    box = prior.bounds(model, data.dt_s)
+    width = box[1] - box[0]
+    names = model.names
+    h = np.array([_FIRST_STEP[n] for n in names]) if step is None else np.array(step, float)
+    h = np.clip(h, 1e-6 * width, 0.05 * width)
+    x = np.clip(np.asarray(start, dtype=float), box[0], box[1])
+    stencil = _STENCILS[d]
+
+    def objective(pts: NDArray) -> NDArray:
+        return family_log_marginal(model, pts, data) + _smooth_log_prior(prior, pts)
+
+    n_evals = 0
+    converged = False
+    hess = -np.diag(1.0 / (2 * h) ** 2)
+    f0 = -np.inf
+    for _ in range(MAX_NEWTON):
+        fv = objective(x + stencil * h)
+        n_evals += fv.size
+        f0 = fv[0]
+        if not np.isfinite(f0):
+            break
+        if not np.all(np.isfinite(fv)):
+            h = 0.5 * h
+            continue
+        grad, hess = _derivatives(fv, h)
+        w, v = np.linalg.eigh(-hess)
+        floor = 1.0 / (width * width).max()
+        wf = np.maximum(w, floor)
+        delta = v @ ((v.T @ grad) / wf)
+        gain = 0.5 * float(grad @ delta)
+        sd = np.sqrt(np.maximum(np.diag(v @ np.diag(1.0 / wf) @ v.T), 1e-300))
+        h_new = np.clip(0.5 * sd, 1e-6 * width, 0.05 * width)
+        steps_ok = np.all((h_new < 2.5 * h) & (h_new > 0.4 * h))
+        if w.min() > 0 and gain < GAIN_TOL and steps_ok:
+            converged = True
+            break
+        # a step of at most 4 posterior sd (or a quarter of the box) per coordinate
+        lim = np.max(np.abs(delta) / np.minimum(4 * sd + 4 * h, 0.25 * width))
+        if lim > 1:
+            delta = delta / lim
+        cands = np.clip(x + np.outer([1.0, 0.4, 0.1], delta), box[0], box[1])
+        fc = objective(cands)
+        n_evals += fc.size
+        best = int(np.argmax(fc))
+        if fc[best] > f0:
+            x = cands[best]
+        h = h_new
+    # Laplace covariance from the last Hessian (negative definite where the fit converged)
+    w, v = np.linalg.eigh(-hess)
+    floor = 1.0 / (width * width).max()
+    cov = v @ np.diag(1.0 / np.maximum(w, floor)) @ v.T
+    cov = 0.5 * (cov + cov.T)
+    log_prior = float(prior.log_density(model, x[None], data.dt_s)[0])
+    log_lik = float(family_log_marginal(model, x[None], data)[0])
+    log_post = log_lik + log_prior
+    sd = np.sqrt(np.diag(cov))
+    with np.errstate(divide="ignore"):
+        box_mass = float(
+            np.sum(np.log(np.maximum(ndtr((box[1] - x) / sd) - ndtr((box[0] - x) / sd), 1e-300)))
+        )
+    sign, logdet = np.linalg.slogdet(cov)
+    log_ev = log_post + 0.5 * d * math.log(_TWO_PI) + 0.5 * logdet + box_mass
+    if not (np.isfinite(log_ev) and sign > 0):
+        log_ev = -math.inf
+    return ModelFit(model, x, cov, log_post, float(log_ev), n_evals, converged)
+
+
+# ---------------------------------------------------------------------------
+# starting point of mode 1
+# ---------------------------------------------------------------------------
+
+
+def _periodogram_peaks(y: NDArray, dt_s: float, band_hz: tuple[float, float], k: int = 2):
+    """Frequencies [Hz] of the ``k`` highest local maxima of the zero-padded periodogram."""
+    n_fft = 1 << max(12, math.ceil(math.log2(8 * y.size)))
+    spec = np.abs(np.fft.rfft(y - y.mean(), n_fft)) ** 2
+    freqs = np.fft.rfftfreq(n_fft, dt_s)
+    idx = np.flatnonzero((freqs >= band_hz[0]) & (freqs <= band_hz[1]))
+    s = spec[idx]
+    interior = (s[1:-1] >= s[:-2]) & (s[1:-1] >= s[2:])
+    peaks = np.flatnonzero(interior) + 1
+    if peaks.size == 0:
+        peaks = np.array([int(np.argmax(s))])
+    peaks = peaks[np.argsort(s[peaks])[::-1][:k]]
+    out = []
+    df = freqs[1]
+    for p in peaks:
+        i = idx[p]
+        if 0 < i < spec.size - 1:
+            a, b, c = np.log(spec[i - 1 : i + 2] + 1e-300)
+            den = a - 2 * b + c
+            off = 0.5 * (a - c) / den if den < 0 else 0.0
+            out.append(freqs[i] + float(np.clip(off, -0.5, 0.5)) * df)
+        else:
+            out.append(freqs[i])
+    return out
+
+
+def fit_mode1(data: TapData, prior: FamilyPrior) -> ModelFit:
+    """Fit of the one-mode white-noise model from the periodogram's two highest peaks.
+
+    For each peak, the best decrement of a 16-point log grid over the prior (at the
+    peak's frequency) starts :func:`fit_model`; the higher posterior wins.
+    """
+    model = TapModel()
+    lb = prior.mode1.log_bounds
+    lbeta = np.linspace(lb[0, 0], lb[1, 0], 18)[1:-1]
+    best: ModelFit | None = None
+    for f in _periodogram_peaks(data.acceleration_m_s2, data.dt_s, prior.mode1.f_hz):
+        lf = float(np.clip(math.log(f), lb[0, 1], lb[1, 1]))
+        grid = np.stack([lbeta, np.full_like(lbeta, lf)], axis=1)
+        vals = family_log_marginal(model, grid, data)
+        start = grid[int(np.argmax(vals))]
+        fit = fit_model(model, data, prior, start)
+        if best is None or fit.log_post > best.log_post:
+            best = fit
+    assert best is not None
+    return best
+
+
+# ---------------------------------------------------------------------------
+# screening and forward selection
+# ---------------------------------------------------------------------------
+
+
+def residual_at_mode(fit: ModelFit, data: TapData) -> tuple[NDArray, NDArray, float]:
+    """Residual window, fitted mean [m/s^2] and the AR(1) coefficient at the mode."""
+    cond = family_conditional(fit.model, fit.phi[None], data)
+    mu = family_mean_signal(fit.model, fit.phi[None], cond.coef, data)[0]
+    return data.acceleration_m_s2 - mu, mu, float(cond.rho[0])
+
+
+def _lag1(r: NDArray) -> float:
+    r = r - r.mean()
+    return float(r[:-1] @ r[1:] / (r @ r))
+
+
+def _exp_score(e: NDArray, rho: float, rates: NDArray, t: NDArray) -> tuple[float, float]:
+    """Best score of one prewhitened exponential column (centred on the constant)."""
+    one = innovations(np.ones_like(t), rho)
+    cols = innovations(np.exp(-np.outer(rates, t)), rho)
+    cols = cols - np.outer(cols @ one / (one @ one), one)
+    ec = e - one * (e @ one) / (one @ one)
+    s2 = float(ec @ ec) / ec.size
+    score = (cols @ ec) ** 2 / (np.sum(cols * cols, axis=1) * s2)
+    k = int(np.argmax(score))
+    return float(score[k]), float(rates[k])
+
+
+def _mode3_score(e: NDArray, fit: ModelFit, data: TapData, prior: FamilyPrior):
+    """Best score of a damped complex exponential in the mode-3 band, and its ratio."""
+    beta, f1 = math.exp(fit.phi[0]), math.exp(fit.phi[1])
+    alpha = beta * f1
+    t = data.time_s
+    env = np.exp(-alpha * t)
+    n_fft = 1 << max(12, math.ceil(math.log2(4 * e.size)))
+    spec = np.abs(np.fft.rfft((e - e.mean()) * env, n_fft)) ** 2
+    freqs = np.fft.rfftfreq(n_fft, data.dt_s)
+    lo, hi = prior.f3_ratio
+    band = (freqs >= lo * f1) & (freqs <= min(hi * f1, 0.45 / data.dt_s))
+    if not band.any():
+        return 0.0, 1.0
+    energy = float(np.sum(env * env))
+    s2 = float(np.mean((e - e.mean()) ** 2))
+    idx = np.flatnonzero(band)
+    k = idx[int(np.argmax(spec[idx]))]
+    return float(2 * spec[k] / (energy * s2)), float(freqs[k] / f1)
+
+
+def _extend(fit: ModelFit, new: TapModel, values: dict[str, float]) -> tuple[NDArray, NDArray]:
+    """Start and first steps of ``new`` from ``fit`` plus the screened values."""
+    old = dict(zip(fit.model.names, fit.phi, strict=True))
+    old_sd = dict(zip(fit.model.names, fit.sd, strict=True))
+    start, step = [], []
+    for name in new.names:
+        if name in old:
+            start.append(old[name])
+            step.append(0.5 * old_sd[name])
+        else:
+            start.append(values[name])
+            step.append(_FIRST_STEP[name])
+    return np.array(start), np.array(step)
+
+
+def _candidates(fit: ModelFit, data: TapData, prior: FamilyPrior):
+    """Screened extensions of the current model: ``(model, start, step)``."""
+    m = fit.model
+    r, _, rho = residual_at_mode(fit, data)
+    n = data.n
+    lag1 = _lag1(r)
+    rho_screen = rho if m.noise == "ar1" else float(np.clip(lag1, 0.0, 0.95))
+    e = innovations(r, rho_screen)
+    t = data.time_s
+    out = []
+    if m.noise == "white" and abs(lag1) * math.sqrt(n) > SCREEN["rho_z"]:
+        new = m.replace(noise="ar1")
+        lo, hi = prior.rho
+        out.append((new, *_extend(fit, new, {"rho": float(np.clip(lag1, lo + 0.01, hi - 0.01))})))
+    if m.mode3 == "no":
+        score, ratio = _mode3_score(e, fit, data, prior)
+        if score > SCREEN["mode3"]:
+            vals = {"ln_f3_ratio": math.log(ratio), "ln_alpha3_ratio": 0.0}
+            for kind in ("shared", "own"):
+                new = m.replace(mode3=kind)
+                out.append((new, *_extend(fit, new, vals)))
+    if not m.relaxation:
+        new = m.replace(relaxation=True)
+        box = prior.bounds(new, data.dt_s)
+        lo, hi = box[:, new.names.index("ln_relaxation_rate_per_s")]
+        rates = np.exp(np.linspace(lo, hi, 7))
+        score, rate = _exp_score(e, rho_screen, rates, t)
+        if score > SCREEN["relaxation"]:
+            out.append((new, *_extend(fit, new, {"ln_relaxation_rate_per_s": math.log(rate)})))
+    if not m.creep:
+        lo, hi = (math.log(v) for v in prior.creep_rate_per_s)
+        rates = np.exp(np.linspace(lo, hi, 6))
+        score, rate = _exp_score(e, rho_screen, rates, t)
+        if score > SCREEN["creep"]:
+            new = m.replace(creep=True)
+            out.append((new, *_extend(fit, new, {"ln_creep_rate_per_s": math.log(rate)})))
+    return out
+
+
+class Selection(NamedTuple):
+    """The model chosen for one tap and the evidences of the models fitted on the way.
+
+    Attributes
+    ----------
+    fit : ModelFit
+        The chosen model's Laplace approximation.
+    tried : tuple of (str, float)
+        ``(descriptor, log evidence)`` of every model fitted, in order.
+    n_evals : int
+        Log-likelihood evaluations spent in total.
+    """
+
+    fit: ModelFit
+    tried: tuple[tuple[str, float], ...]
+    n_evals: int
+
+    @property
+    def model(self) -> TapModel:
+        """The chosen model."""
+        return self.fit.model
+
+
+def select_model(
+    data: TapData,
+    prior: FamilyPrior | None = None,
+    *,
+    family: bool = True,
+    max_rounds: int = MAX_ROUNDS,
+) -> Selection:
+    """Choose the tap model of highest Laplace evidence by forward selection (module docstring).
+
+    Parameters
+    ----------
+    data : TapData
+    prior : FamilyPrior, optional
+        Default ``FamilyPrior()``.
+    family : bool, default True
+        ``False``: fit only the one-mode white-noise model.
+    max_rounds : int, default :data:`MAX_ROUNDS`
+
+    Returns
+    -------
+    Selection
+    """
+    prior = prior or FamilyPrior()
+    fit = fit_mode1(data, prior)
+    tried = [(fit.model.descriptor, fit.log_evidence)]
+    n_evals = fit.n_evals
+    for _ in range(max_rounds if family else 0):
+        best = None
+        for model, start, step in _candidates(fit, data, prior):
+            cand = fit_model(model, data, prior, start, step)
+            n_evals += cand.n_evals
+            tried.append((model.descriptor, cand.log_evidence))
+            if cand.log_evidence > fit.log_evidence and (
+                best is None or cand.log_evidence > best.log_evidence
+            ):
+                best = cand
+        if best is None:
+            break
+        fit = best
+    return Selection(fit, tuple(tried), n_evals)

@@ -25,9 +25,34 @@ that generates the half-sine, is propagated by matrix exponentials sample to sam
   :math:`\sqrt{q^2 + (\dot q/\omega_n)^2}` and ``A_ref`` its value at the end of
   the tap in the linear system.
 
+Deviations from the one-mode model (:mod:`bayesmuscle.deviations`, PHYSICS.md
+section 7), each optional and off by default:
+
+* ``noise_ar1_rho``: AR(1) noise :math:`\varepsilon_k = \rho\varepsilon_{k-1} +
+  \sqrt{1-\rho^2}\,\sigma z_k`, stationary from the first sample (marginal sd
+  :math:`\sigma`);
+* ``creep_fraction``, ``creep_time_constant_s``: the baseline changes after the tap
+  by :math:`\Delta (1 - e^{-(t - t_{tap})/\tau_c})`, :math:`\Delta` the fraction of the
+  peak |acceleration|;
+* ``spoil``: a spike burst, a probe jump-off mid-oscillation
+  (:class:`~bayesmuscle.deviations.Spoil`), or, at multiscan level, a tap placed
+  elsewhere;
+* ``extra_mode_amplitudes``: the higher modes' peak free-oscillation accelerations
+  relative to mode 1's (instead of equal forcing);
+* at muscle level, :func:`simulate_muscle` ``(deviations=...)`` applies a
+  :class:`~bayesmuscle.deviations.Deviations` (third mode, exact layer, AR(1) noise,
+  creep, one spoiled tap per multiscan); :meth:`Deviations.draw
+  <bayesmuscle.deviations.Deviations.draw>` draws a random mix.
+
+The truth stays physical: the given modes are those of the physical ``M``, ``d``,
+``k`` and ``K_T`` (also with the exact layer, whose oscillation is then at the
+cubic's root, ``TapTruth.effective_mode``), so ``Pi_d = d / (2 sqrt(M k))`` and
+``Pi_T = K_T / k`` of the muscle's :class:`~bayesmuscle.model.MuscleState` are the
+truth.
+
 The signal-to-noise ratio is :math:`10\log_{10}(\overline{a_0^2}/\sigma^2)` dB, the
-mean square of the noise-free acceleration (without offset) over the whole
-recording against the noise variance.
+mean square of the noise-free tissue acceleration (without offset, creep or spoil)
+over the whole recording against the noise's (marginal) variance.
 """
 
 from __future__ import annotations
@@ -44,8 +69,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
+from scipy.signal import lfilter
 
 from ._random import RNGLike, as_generator
+from .deviations import Deviations, Spoil
 from .model import ModeParameters, MuscleParameters, MuscleState
 from .recording import (
     DEFAULT_FS_HZ,
@@ -56,8 +83,11 @@ from .recording import (
 )
 
 __all__ = [
+    "Deviations",
     "Multiscan",
+    "Spoil",
     "TapTruth",
+    "ar1_noise",
     "save_multiscan",
     "simulate_multiscan",
     "simulate_muscle",
@@ -95,6 +125,16 @@ class TapTruth:
         ``B`` of the exact three-element layer, ``None`` for the expansion (8).
     n_track : numpy.ndarray or None
         Per-sample damping ratio with amplitude-dependent damping, else ``None``.
+    noise_ar1_rho : float
+        Lag-1 correlation of the noise (0: white).
+    creep_amplitude_m_s2 : float
+        Baseline change of the creep [m/s^2] (0: none).
+    creep_time_constant_s : float or None
+        Its time constant [s].
+    spoil : Spoil or None
+        How the tap is spoiled, if it is.
+    extra_mode_amplitudes : tuple of float or None
+        Peak accelerations of the extra modes relative to mode 1's, if set.
     """
 
     mode: ModeParameters
@@ -106,6 +146,11 @@ class TapTruth:
     extra_modes: tuple[ModeParameters, ...] = ()
     layer_time_constant_s: float | None = None
     n_track: NDArray[np.float64] | None = None
+    noise_ar1_rho: float = 0.0
+    creep_amplitude_m_s2: float = 0.0
+    creep_time_constant_s: float | None = None
+    spoil: Spoil | None = None
+    extra_mode_amplitudes: tuple[float, ...] | None = None
 
     @property
     def beta(self) -> float:
@@ -146,6 +191,13 @@ class TapTruth:
             "tap_peak_m_s2": self.tap_peak_m_s2,
             "extra_modes": [asdict(m) for m in self.extra_modes],
             "layer_time_constant_s": self.layer_time_constant_s,
+            "noise_ar1_rho": self.noise_ar1_rho,
+            "creep_amplitude_m_s2": self.creep_amplitude_m_s2,
+            "creep_time_constant_s": self.creep_time_constant_s,
+            "spoil": None if self.spoil is None else self.spoil.to_dict(),
+            "extra_mode_amplitudes": (
+                None if self.extra_mode_amplitudes is None else list(self.extra_mode_amplitudes)
+            ),
         }
 
 
@@ -209,7 +261,7 @@ def _linear_response(
     x = np.zeros(nx)
     t_prev = 0.0
     on = tap_duration_s > 0
-    cache: dict[float, NDArray] = {}
+    cache: dict[tuple[int, float], NDArray] = {}
 
     def prop(M: NDArray, h: float) -> NDArray:
         key = (id(M), round(h, 15))
@@ -288,6 +340,82 @@ def _nonlinear_response(
     return acc, n_track
 
 
+def ar1_noise(
+    n_samples: int, sigma: float, rho: float = 0.0, rng: RNGLike = None
+) -> NDArray[np.float64]:
+    r"""Stationary Gaussian AR(1) noise of marginal standard deviation ``sigma``.
+
+    :math:`\varepsilon_0 = \sigma z_0`, :math:`\varepsilon_k = \rho\varepsilon_{k-1} +
+    \sigma\sqrt{1 - \rho^2}\, z_k` with standard normal ``z``: every sample has
+    variance :math:`\sigma^2` and lag-``l`` correlation :math:`\rho^l`. ``rho = 0``
+    draws exactly what ``rng.normal(0, sigma, n_samples)`` draws (white noise).
+
+    Parameters
+    ----------
+    n_samples : int
+    sigma : float
+        Marginal standard deviation [signal units, e.g. m/s^2], >= 0.
+    rho : float, default 0
+        Lag-1 correlation, in [0, 1).
+    rng : numpy.random.Generator, int or None
+
+    Returns
+    -------
+    numpy.ndarray
+    """
+    if not (0.0 <= rho < 1.0):
+        raise ValueError("the AR(1) correlation rho must lie in [0, 1)")
+    if not (sigma >= 0 and math.isfinite(sigma)):
+        raise ValueError("sigma must be finite and >= 0")
+    gen = as_generator(rng)
+    if sigma == 0:
+        return np.zeros(n_samples)
+    if rho == 0:
+        return gen.normal(0.0, sigma, n_samples)
+    z = gen.standard_normal(n_samples)
+    out = np.empty(n_samples)
+    out[0] = sigma * z[0]
+    if n_samples > 1:
+        b = [sigma * math.sqrt(1.0 - rho * rho)]
+        out[1:], _ = lfilter(b, [1.0, -rho], z[1:], zi=[rho * out[0]])
+    return out
+
+
+def _creep(t_s: NDArray, amplitude: float, tau_s: float, t_tap_s: float) -> NDArray:
+    r"""Baseline creep :math:`\Delta (1 - e^{-(t - t_{tap})/\tau})` after the tap, 0 before."""
+    dt = np.maximum(t_s - t_tap_s, 0.0)
+    return amplitude * -np.expm1(-dt / tau_s)
+
+
+def _apply_spoil(
+    signal: NDArray,
+    t_s: NDArray,
+    spoil: Spoil,
+    peak: float,
+    baseline: NDArray,
+    noise: NDArray,
+    gen: np.random.Generator,
+) -> NDArray:
+    """The recorded signal of a spoiled tap (spike burst or probe jump-off)."""
+    out = signal.copy()
+    if spoil.kind == "spike_burst":
+        window = np.flatnonzero(
+            (t_s >= spoil.time_s) & (t_s <= spoil.time_s + spoil.burst_duration_s)
+        )
+        if window.size == 0:
+            raise ValueError("the spike burst lies outside the recording")
+        idx = gen.choice(window, size=min(spoil.n_spikes, window.size), replace=False)
+        sign = np.where(gen.random(idx.size) < 0.5, -1.0, 1.0)
+        out[idx] += sign * gen.uniform(0.5, 1.0, idx.size) * spoil.amplitude_fraction * peak
+    elif spoil.kind == "probe_jump_off":
+        off = t_s >= spoil.time_s
+        if not off.any():
+            raise ValueError("the probe jump-off lies after the end of the recording")
+        first = int(np.argmax(off))
+        out[off] = baseline[first] - spoil.amplitude_fraction * peak + noise[off]
+    return out
+
+
 def _simulate(
     specs: Sequence[_ModeSpec],
     *,
@@ -303,6 +431,11 @@ def _simulate(
     source: str | None,
     truth_mode: ModeParameters,
     extra: tuple[ModeParameters, ...],
+    noise_ar1_rho: float = 0.0,
+    creep_fraction: float = 0.0,
+    creep_time_constant_s: float = 0.1,
+    spoil: Spoil | None = None,
+    extra_mode_amplitudes: Sequence[float] | None = None,
 ) -> Recording:
     if not (fs_hz > 0 and duration_s > 0 and tap_duration_s > 0):
         raise ValueError("fs_hz, duration_s and tap_duration_s must be positive")
@@ -312,15 +445,28 @@ def _simulate(
         raise ValueError("noise_sd_m_s2 must be >= 0")
     if kappa < 0:
         raise ValueError("damping_amplitude_coefficient must be >= 0")
+    if not (math.isfinite(creep_fraction) and creep_time_constant_s > 0):
+        raise ValueError("creep_fraction must be finite and creep_time_constant_s positive")
+    amps = None if extra_mode_amplitudes is None else tuple(map(float, extra_mode_amplitudes))
+    if amps is not None and (len(amps) != len(specs) - 1 or min(amps, default=0.0) < 0):
+        raise ValueError("give one non-negative amplitude per extra mode")
     n_samples = round(duration_s * fs_hz)
     t_s = np.arange(n_samples) / fs_hz
+    free = t_s > tap_duration_s
     clean = np.zeros(n_samples)
     n_track = None
+    peak_1 = 0.0
     for i, spec in enumerate(specs):
         if i == 0 and kappa > 0:
             acc, n_track = _nonlinear_response(spec, t_s, tap_duration_s, tap_peak_m_s2, kappa)
         else:
             acc = _linear_response(spec, t_s, tap_duration_s, tap_peak_m_s2)
+        if amps is not None:  # scale mode i to its share of mode 1's free peak
+            peak_i = float(np.max(np.abs(acc[free]))) if free.any() else 1.0
+            if i == 0:
+                peak_1 = peak_i
+            else:
+                acc = acc * (amps[i - 1] * peak_1 / peak_i)
         clean += acc
     power = float(np.mean(clean**2))
     if snr_db is not None:
@@ -329,7 +475,14 @@ def _simulate(
         sigma = float(noise_sd_m_s2 or 0.0)
     snr = 10.0 * math.log10(power / sigma**2) if sigma > 0 else math.inf
     gen = as_generator(rng)
-    noise = gen.normal(0.0, sigma, n_samples) if sigma > 0 else np.zeros(n_samples)
+    noise = ar1_noise(n_samples, sigma, noise_ar1_rho, gen)
+    peak = float(np.max(np.abs(clean)))
+    baseline = offset_m_s2 + _creep(
+        t_s, creep_fraction * peak, creep_time_constant_s, tap_duration_s
+    )
+    signal = clean + baseline + noise
+    if spoil is not None:
+        signal = _apply_spoil(signal, t_s, spoil, peak, baseline, noise, gen)
     truth = TapTruth(
         mode=truth_mode,
         effective_mode=_effective_mode(specs[0]),
@@ -340,11 +493,16 @@ def _simulate(
         extra_modes=extra,
         layer_time_constant_s=specs[0].layer_time_constant_s,
         n_track=n_track,
+        noise_ar1_rho=float(noise_ar1_rho),
+        creep_amplitude_m_s2=creep_fraction * peak,
+        creep_time_constant_s=creep_time_constant_s if creep_fraction != 0 else None,
+        spoil=spoil,
+        extra_mode_amplitudes=amps,
     )
     if n_track is not None:
         n_track.setflags(write=False)
     return Recording(
-        clean + offset_m_s2 + noise,
+        signal,
         fs_hz=fs_hz,
         t0_s=0.0,
         tap_duration_s=tap_duration_s,
@@ -367,6 +525,11 @@ def simulate_tap(
     extra_modes: Sequence[ModeParameters] = (),
     layer_time_constant_s: float | None = None,
     damping_amplitude_coefficient: float = 0.0,
+    noise_ar1_rho: float = 0.0,
+    creep_fraction: float = 0.0,
+    creep_time_constant_s: float = 0.1,
+    spoil: Spoil | None = None,
+    extra_mode_amplitudes: Sequence[float] | None = None,
     rng: RNGLike = None,
     source: str | None = None,
 ) -> Recording:
@@ -396,8 +559,21 @@ def simulate_tap(
         every mode) instead of the second-order expansion (8).
     damping_amplitude_coefficient : float, default 0.0
         ``kappa`` of the amplitude-dependent damping of the first mode.
+    noise_ar1_rho : float, default 0.0
+        Lag-1 correlation of AR(1) noise (:func:`ar1_noise`); the noise level refers
+        to its marginal sd.
+    creep_fraction : float, default 0.0
+        Baseline change after the tap relative to the peak |acceleration| (signed).
+    creep_time_constant_s : float, default 0.1
+        Time constant of the creep [s].
+    spoil : Spoil, optional
+        A spike burst or a probe jump-off (``kind="elsewhere"`` is a multiscan-level
+        spoil: here it is only recorded in the truth).
+    extra_mode_amplitudes : sequence of float, optional
+        Peak free-oscillation acceleration of each extra mode relative to mode 1's
+        (default: every mode driven by the same force).
     rng : numpy.random.Generator, int or None
-        Source of the noise.
+        Source of the noise (and of the spikes).
     source : str, optional
         Name given to the recording.
 
@@ -429,6 +605,11 @@ def simulate_tap(
         source=source,
         truth_mode=mode,
         extra=extra,
+        noise_ar1_rho=noise_ar1_rho,
+        creep_fraction=creep_fraction,
+        creep_time_constant_s=creep_time_constant_s,
+        spoil=spoil,
+        extra_mode_amplitudes=extra_mode_amplitudes,
     )
 
 
@@ -502,6 +683,7 @@ def simulate_multiscan(
     cv_omega: float = 0.01,
     cv_amplitude: float = 0.05,
     extra_modes: Sequence[ModeParameters] = (),
+    spoil: Spoil | None = None,
     rng: RNGLike = None,
     source_prefix: str = "tap",
     **tap_kwargs,
@@ -511,7 +693,7 @@ def simulate_multiscan(
     Tap ``i`` has :math:`n_i = n e^{c_n z_{1i}}`, :math:`\omega_i = \omega_n e^{c_\omega
     z_{2i}}` and tap force :math:`g_i = g_0 e^{c_a z_{3i}}` with independent standard
     normal ``z`` (log-normal scatter with median at the given mode); extra modes are
-    scaled with the first mode's frequency factor.
+    scaled with the first mode's frequency factor and decay at its rate.
 
     Parameters
     ----------
@@ -523,6 +705,11 @@ def simulate_multiscan(
         Log-scale standard deviations of the scatter (0.03 = about 3 %).
     extra_modes : sequence of ModeParameters
         Higher modes (as in :func:`simulate_tap`).
+    spoil : Spoil, optional
+        Spoils tap ``spoil.tap_index``: a spike burst or a jump-off in its signal, or,
+        for ``kind="elsewhere"``, a tap on other tissue: its damping ratio times
+        ``damping_factor`` (at most 0.95) and its natural frequencies times
+        ``frequency_factor``.
     rng : numpy.random.Generator, int or None
     source_prefix : str
         Recordings are named ``{source_prefix}_{i:02d}``.
@@ -538,23 +725,31 @@ def simulate_multiscan(
         raise ValueError("k must be >= 1")
     if min(cv_n, cv_omega, cv_amplitude) < 0:
         raise ValueError("scatter must be >= 0")
+    if spoil is not None and spoil.tap_index >= k:
+        raise ValueError(f"the spoiled tap's index {spoil.tap_index} is not below k = {k}")
     gen = as_generator(rng)
     peak = tap_kwargs.pop("tap_peak_m_s2", DEFAULT_TAP_PEAK_M_S2)
     out = []
     for i in range(k):
         z = gen.standard_normal(3)
         fw = math.exp(cv_omega * z[1])
-        n_i = min(mode.n * math.exp(cv_n * z[0]), 0.99)
+        fn = math.exp(cv_n * z[0])
+        tap_spoil = spoil if spoil is not None and i == spoil.tap_index else None
+        if tap_spoil is not None and tap_spoil.kind == "elsewhere":
+            fw *= tap_spoil.frequency_factor
+            fn *= tap_spoil.damping_factor
+        n_i = min(mode.n * fn, 0.95 if tap_spoil is not None else 0.99)
         tap_mode = ModeParameters(mode.omega_n_rad_s * fw, n_i)
+        # every mode decays at the first mode's alpha_i = alpha fn fw
         extra = tuple(
-            ModeParameters(m.omega_n_rad_s * fw, min(m.n * math.exp(cv_n * z[0]) / fw, 0.99))
-            for m in extra_modes
+            ModeParameters(m.omega_n_rad_s * fw, min(m.n * fn, 0.99)) for m in extra_modes
         )
         out.append(
             simulate_tap(
                 tap_mode,
                 tap_peak_m_s2=peak * math.exp(cv_amplitude * z[2]),
                 extra_modes=extra,
+                spoil=tap_spoil,
                 rng=gen,
                 source=f"{source_prefix}_{i + 1:02d}",
                 **tap_kwargs,
@@ -569,6 +764,7 @@ class Multiscan(NamedTuple):
     relaxed: tuple[Recording, ...]
     tensed: tuple[Recording, ...]
     state: MuscleState
+    deviations: Deviations | None = None
 
 
 def simulate_muscle(
@@ -577,6 +773,7 @@ def simulate_muscle(
     k_relaxed: int = 8,
     k_tensed: int = 8,
     n_modes: int = 1,
+    deviations: Deviations | None = None,
     rng: RNGLike = None,
     **multiscan_kwargs,
 ) -> Multiscan:
@@ -589,11 +786,19 @@ def simulate_muscle(
     Parameters
     ----------
     state : MuscleState
+        The truth: ``Pi_d = d / (2 sqrt(M k))`` and ``Pi_T = K_T / k`` of the
+        physical parameters, also with the exact layer (module docstring).
     k_relaxed, k_tensed : int, default 8
         Taps per state (either may be 0).
     n_modes : int, default 1
         Odd modes per tap (2 adds mode 3, with frequency
-        :math:`\omega_0\sqrt{1 + 9\Pi_T}`).
+        :math:`\omega_0\sqrt{1 + 9\Pi_T}`, driven by the same force as mode 1).
+    deviations : Deviations, optional
+        Deviations from the one-mode model (:mod:`bayesmuscle.deviations`): the
+        tensed state's mode 3 at ``third_mode_fraction`` of mode 1's amplitude (not
+        with ``n_modes > 1``), the exact layer (not with ``layer_time_constant_s``
+        in ``multiscan_kwargs``), AR(1) noise, creep, and the spoiled tap of each
+        multiscan. ``None`` draws exactly what the clean simulation draws.
     rng : numpy.random.Generator, int or None
     **multiscan_kwargs
         Passed to :func:`simulate_multiscan` (scatter, ``snr_db``,
@@ -602,21 +807,46 @@ def simulate_muscle(
     Returns
     -------
     Multiscan
+        With ``deviations`` as given.
     """
     gen = as_generator(rng)
-    scans = []
+    dev_kwargs: dict = {}
+    if deviations is not None:
+        if deviations.third_mode_fraction > 0 and n_modes > 1:
+            raise ValueError("give n_modes > 1 or a third_mode_fraction, not both")
+        if deviations.layer_time_constant_s is not None:
+            if multiscan_kwargs.get("layer_time_constant_s") is not None:
+                raise ValueError("give layer_time_constant_s once (here or in deviations)")
+            dev_kwargs["layer_time_constant_s"] = deviations.layer_time_constant_s
+        if deviations.noise_ar1_rho > 0:
+            dev_kwargs["noise_ar1_rho"] = deviations.noise_ar1_rho
+        if deviations.creep_fraction != 0:
+            dev_kwargs["creep_fraction"] = deviations.creep_fraction
+            dev_kwargs["creep_time_constant_s"] = deviations.creep_time_constant_s
+    scans: list[tuple[Recording, ...]] = []
     for tensed, k, label in ((False, k_relaxed, "relaxed"), (True, k_tensed, "tensed")):
         if k == 0:
             scans.append(())
             continue
         first = state.mode(1, tensed=tensed)
         extra = [state.mode(2 * i + 1, tensed=tensed) for i in range(1, n_modes)]
+        kwargs = dict(dev_kwargs)
+        if deviations is not None:
+            if tensed and deviations.third_mode_fraction > 0:
+                extra = [state.mode(3, tensed=True)]
+                kwargs["extra_mode_amplitudes"] = (deviations.third_mode_fraction,)
+            kwargs["spoil"] = deviations.spoil(tensed)
         scans.append(
             simulate_multiscan(
-                first, k, extra_modes=extra, rng=gen, source_prefix=label, **multiscan_kwargs
+                first,
+                k,
+                extra_modes=extra,
+                rng=gen,
+                source_prefix=label,
+                **{**multiscan_kwargs, **kwargs},
             )
         )
-    return Multiscan(scans[0], scans[1], state)
+    return Multiscan(scans[0], scans[1], state, deviations)
 
 
 def save_multiscan(multiscan: Multiscan, folder: str | os.PathLike[str]) -> list[Path]:
@@ -637,6 +867,8 @@ def save_multiscan(multiscan: Multiscan, folder: str | os.PathLike[str]) -> list
     out.mkdir(parents=True, exist_ok=True)
     paths: list[Path] = []
     truth: dict = {"state": asdict(multiscan.state), "taps": {}}
+    if multiscan.deviations is not None:
+        truth["deviations"] = multiscan.deviations.to_dict()
     for rec in (*multiscan.relaxed, *multiscan.tensed):
         p = out / f"{rec.source}.csv"
         write_tap_csv(rec, p)

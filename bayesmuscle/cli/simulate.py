@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from .._random import as_generator
+from ..deviations import SPOIL_KINDS, Deviations, Spoil
 from ..errors import InputError
 from ..model import MuscleState
 from ..simulate import save_multiscan, simulate_muscle
@@ -47,6 +49,36 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--layer-time-constant-s", type=float, default=None, metavar="B",
         help="use the exact three-element layer with this time constant [s]",
     )  # fmt: skip
+    g = p.add_argument_group(
+        "deviations from the one-mode model",
+        "real taps are not one damped sinusoid in white noise; each option adds one "
+        "deviation (their truth stays Pi_d and Pi_T of the physical parameters)",
+    )
+    g.add_argument(
+        "--noise-rho", type=float, default=0.0, metavar="RHO",
+        help="AR(1) noise with this lag-1 correlation (0 = white; SNR on its variance)",
+    )  # fmt: skip
+    g.add_argument(
+        "--creep-fraction", type=float, default=0.0, metavar="F",
+        help="baseline creep after the tap, signed fraction of the peak (e.g. 0.03)",
+    )  # fmt: skip
+    g.add_argument(
+        "--creep-ms", type=float, default=100.0, metavar="MS",
+        help="time constant of the creep [ms] (default 100)",
+    )  # fmt: skip
+    g.add_argument(
+        "--third-mode-fraction", type=float, default=0.0, metavar="F",
+        help="tensed taps get mode 3 at this fraction of mode 1's amplitude (e.g. 0.1)",
+    )  # fmt: skip
+    g.add_argument(
+        "--spoil", choices=SPOIL_KINDS, default=None,
+        help="spoil one tap per multiscan (a random tap; parameters drawn at random)",
+    )  # fmt: skip
+    g.add_argument(
+        "--random-deviations", type=float, default=None, metavar="P",
+        help="draw a random mix of deviations, each present with probability P "
+        "(not with the options above)",
+    )  # fmt: skip
     p.add_argument("--fs-hz", type=float, default=3200.0, help="sampling rate [Hz]")
     p.add_argument("--duration-s", type=float, default=0.4, help="recording length [s]")
     p.add_argument("--tap-ms", type=float, default=15.0, help="tap duration [ms]")
@@ -65,14 +97,60 @@ def run(args: argparse.Namespace) -> int:
     k_rel = args.k if args.state in ("relaxed", "both") else 0
     k_ten = args.k if args.state in ("tensed", "both") else 0
     try:
+        deviations = _deviations(args, state, k_rel, k_ten)
         ms = simulate_muscle(
             state, k_relaxed=k_rel, k_tensed=k_ten, n_modes=args.n_modes, rng=args.seed,
             snr_db=args.snr_db, cv_n=args.cv_n, cv_omega=args.cv_omega, fs_hz=args.fs_hz,
             duration_s=args.duration_s, tap_duration_s=args.tap_ms / 1e3,
-            layer_time_constant_s=args.layer_time_constant_s,
+            layer_time_constant_s=args.layer_time_constant_s, deviations=deviations,
         )  # fmt: skip
     except ValueError as exc:
         raise InputError("arguments", str(exc), "see bayesmuscle simulate --help") from None
     paths = save_multiscan(ms, Path(args.out))
+    labels = ", ".join(deviations.labels) if deviations is not None else ""
     print(f"wrote {len(paths)} taps and truth.json to {args.out}")
+    if labels:
+        print(f"deviations: {labels}")
     return 0
+
+
+def _deviations(
+    args: argparse.Namespace, state: MuscleState, k_rel: int, k_ten: int
+) -> Deviations | None:
+    """The deviations the options ask for (``None`` for a clean simulation).
+
+    Their random parts (the spoiled tap, a random mix) come from a child stream of
+    ``--seed``, so that the taps' own draws do not depend on them.
+    """
+    explicit = (
+        args.noise_rho != 0
+        or args.creep_fraction != 0
+        or args.third_mode_fraction != 0
+        or args.spoil is not None
+    )
+    if args.random_deviations is None and not explicit:
+        return None
+    if not args.creep_ms > 0:
+        raise ValueError("--creep-ms must be positive")
+    gen = as_generator(args.seed).spawn(1)[0]
+    if args.random_deviations is not None:
+        if explicit or args.layer_time_constant_s is not None:
+            raise ValueError("give --random-deviations alone, without the single deviations")
+        return Deviations.draw(
+            state, gen, probability=args.random_deviations, k_relaxed=k_rel, k_tensed=k_ten
+        )
+    period_s = 1.0 / state.f0_hz
+    spoils = [
+        Spoil.draw(gen, k=k, period_s=period_s, kind=args.spoil)
+        if args.spoil is not None and k > 0
+        else None
+        for k in (k_rel, k_ten)
+    ]
+    return Deviations(
+        third_mode_fraction=args.third_mode_fraction,
+        noise_ar1_rho=args.noise_rho,
+        creep_fraction=args.creep_fraction,
+        creep_time_constant_s=args.creep_ms / 1e3,
+        spoil_relaxed=spoils[0],
+        spoil_tensed=spoils[1],
+    )

@@ -122,7 +122,7 @@ from ..bounds import crb_damped_sinusoid
 from ..device import DEFAULT_PROBE_MASS_KG, DeviceParameters, device_parameters
 from ..errors import InputError
 from ..model import n_from_beta
-from ..recording import Recording, check_tap
+from ..recording import Recording
 from .sampling import (
     Diagnostics,
     MCMCResult,
@@ -135,7 +135,7 @@ from .sampling import (
     summarize,
     to_inference_data,
 )
-from .tap_data import TapData, TapPrior
+from .tap_data import TapData, TapPrior, tap_window
 from .tap_data import block_powers as _powers
 
 __all__ = [
@@ -578,18 +578,8 @@ def tap_laplace(
         If the recording cannot be analysed as a tap (too short, flat, clipped,
         sampled too slowly for the prior's frequencies).
     """
-    if not isinstance(recording, Recording):
-        raise TypeError("recording must be a bayesmuscle.recording.Recording")
     prior = prior or TapPrior()
-    check_tap(recording)
-    if prior.f_hz[1] >= 0.25 * recording.fs_hz:
-        raise InputError(
-            recording.source or "recording",
-            f"sampling rate {recording.fs_hz:.0f} Hz is too low for the prior's "
-            f"frequencies up to {prior.f_hz[1]:.0f} Hz",
-            "sample at least four times faster than the highest frequency",
-        )
-    data = TapData.from_recording(recording)
+    data = tap_window(recording, prior)
     try:
         device = device_parameters(recording, m_probe_kg=m_probe_kg)
     except InputError:

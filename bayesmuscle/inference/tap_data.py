@@ -21,9 +21,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._random import RNGLike, as_generator
 from ..errors import InputError
-from ..recording import MAX_FREQUENCY_HZ, MIN_FREQUENCY_HZ, Recording
+from ..recording import MAX_FREQUENCY_HZ, MIN_FREQUENCY_HZ, Recording, check_tap
 
-__all__ = ["TapData", "TapPrior", "block_powers"]
+__all__ = ["TapData", "TapPrior", "block_powers", "tap_window"]
 
 _TWO_PI = 2.0 * math.pi
 
@@ -244,3 +244,26 @@ def block_powers(s: NDArray[np.complex128], data: TapData) -> tuple[NDArray, NDA
     )
 
 
+def tap_window(recording: Recording, prior: TapPrior) -> TapData:
+    """Check a recording and return its free-oscillation window (the analyses' entry).
+
+    Raises
+    ------
+    TypeError
+        If ``recording`` is not a :class:`~bayesmuscle.recording.Recording`.
+    InputError
+        If the recording cannot be analysed as a tap
+        (:func:`~bayesmuscle.recording.check_tap`) or is sampled too slowly for the
+        prior's frequencies.
+    """
+    if not isinstance(recording, Recording):
+        raise TypeError("recording must be a bayesmuscle.recording.Recording")
+    check_tap(recording)
+    if prior.f_hz[1] >= 0.25 * recording.fs_hz:
+        raise InputError(
+            recording.source or "recording",
+            f"sampling rate {recording.fs_hz:.0f} Hz is too low for the prior's "
+            f"frequencies up to {prior.f_hz[1]:.0f} Hz",
+            "sample at least four times faster than the highest frequency",
+        )
+    return TapData.from_recording(recording)

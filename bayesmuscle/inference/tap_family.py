@@ -30,7 +30,7 @@ Model (``PHYSICS.md`` sections 1, 5 and 7)
       small :math:`\kappa` a linear drift.
     * ``noise``: ``"white"`` or ``"ar1"``.
 
-Nonlinear parameters :math:`\phi` (:attr:`TapModel.names`) and their proper priors (:class:`FamilyPrior`)
+Nonlinear parameters :math:`\phi` (:attr:`TapModel.names`), proper priors (:class:`FamilyPrior`)
     ``ln_beta``, ``ln_f_hz`` of mode 1 (:class:`~bayesmuscle.inference.tap_data.TapPrior`,
     :math:`\alpha_1 = \beta f`, :math:`\omega_1 = 2\pi f`); ``ln_f3_ratio``
     (:math:`\omega_3/\omega_1`, log-uniform on [1.2, 3.2]: separable from mode 1 and
@@ -106,7 +106,7 @@ from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import gammaln
+from scipy.special import gammaln, logsumexp
 
 from .tap_data import TapData, TapPrior
 
@@ -114,10 +114,12 @@ __all__ = [
     "FamilyConditional",
     "FamilyPrior",
     "TapModel",
+    "draw_linear",
     "family_conditional",
     "family_log_marginal",
     "family_mean_signal",
     "family_roots",
+    "g_prior_log_marginal",
     "innovations",
 ]
 
@@ -157,7 +159,7 @@ class TapModel:
 
     @property
     def names(self) -> tuple[str, ...]:
-        """Names of the nonlinear parameters :math:`\\phi`, in order."""
+        r"""Names of the nonlinear parameters :math:`\\phi`, in order."""
         out = ["ln_beta", "ln_f_hz"]
         if self.mode3 != "no":
             out.append("ln_f3_ratio")
@@ -203,7 +205,8 @@ class TapModel:
         """Short description, e.g. ``"modes=1+3,decay3=own,relaxation=no,creep=yes,noise=ar1"``."""
         modes = "modes=1" if self.mode3 == "no" else f"modes=1+3,decay3={self.mode3}"
         yn = {True: "yes", False: "no"}
-        return f"{modes},relaxation={yn[self.relaxation]},creep={yn[self.creep]},noise={self.noise}"
+        rest = f"relaxation={yn[self.relaxation]},creep={yn[self.creep]},noise={self.noise}"
+        return f"{modes},{rest}"
 
     @classmethod
     def from_descriptor(cls, text: str) -> TapModel:
@@ -224,7 +227,7 @@ class TapModel:
 
 @dataclass(frozen=True)
 class FamilyPrior:
-    """Proper priors of the nonlinear parameters of every :class:`TapModel` (module docstring).
+    r"""Proper priors of the nonlinear parameters of every :class:`TapModel` (module docstring).
 
     Parameters
     ----------
@@ -243,7 +246,7 @@ class FamilyPrior:
         Bounds of the AR(1) coefficient (uniform).
     """
 
-    mode1: TapPrior = TapPrior()
+    mode1: TapPrior = TapPrior()  # noqa: RUF009 (frozen, immutable default)
     f3_ratio: tuple[float, float] = (1.2, 3.2)
     alpha3_ratio: tuple[float, float] = (0.25, 2.0)
     relaxation_rate_per_s: tuple[float, float] = (50.0, 3000.0)
@@ -262,7 +265,7 @@ class FamilyPrior:
         object.__setattr__(self, "rho", (lo, hi))
 
     def bounds(self, model: TapModel, dt_s: float) -> NDArray[np.float64]:
-        """Box of :math:`\\phi` for ``model``, shape ``(2, dim)`` (rows low, high)."""
+        r"""Box of :math:`\\phi` for ``model``, shape ``(2, dim)`` (rows low, high)."""
         lb = self.mode1.log_bounds
         lo, hi = [lb[0, 0], lb[0, 1]], [lb[1, 0], lb[1, 1]]
         logs = []
@@ -284,7 +287,7 @@ class FamilyPrior:
         return np.array([lo, hi])
 
     def log_density(self, model: TapModel, phi: ArrayLike, dt_s: float) -> NDArray[np.float64]:
-        """Normalised log prior density of :math:`\\phi`, ``-inf`` outside the box.
+        r"""Normalised log prior density of :math:`\\phi`, ``-inf`` outside the box.
 
         Uniform in every coordinate of :math:`\\phi` (log-uniform in the rates and
         ratios) except ``(ln beta, ln f)``, which follow :attr:`mode1`.
@@ -340,7 +343,7 @@ def family_roots(model: TapModel, phi: ArrayLike) -> tuple[NDArray, NDArray]:
 def _qform(
     lq: NDArray, ea: NDArray, eb: NDArray, la_last: NDArray, rho: NDArray, n: int
 ) -> NDArray:
-    """:math:`u^T Q v` for :math:`u_k = z_a^k`, :math:`v_k = z_b^k` (module docstring).
+    r""":math:`u^T Q v` for :math:`u_k = z_a^k`, :math:`v_k = z_b^k` (module docstring).
 
     ``lq`` is :math:`\ln(z_a z_b)`, ``ea``, ``eb`` are :math:`z_a, z_b` and ``la_last``
     :math:`(z_a z_b)^{N-1}`; ``rho`` broadcasts against them.
@@ -491,6 +494,11 @@ class _Centred(NamedTuple):
 
 
 def _centre(ne: _Normal) -> _Centred:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return _centre_unchecked(ne)
+
+
+def _centre_unchecked(ne: _Normal) -> _Centred:
     gram, rhs = ne.gram, ne.rhs
     a11 = gram[:, -1, -1]
     ax = gram[:, :-1, -1]
@@ -529,17 +537,43 @@ def _solve_upper(chol: NDArray, b: NDArray) -> NDArray:
     return np.linalg.solve(np.swapaxes(chol, -1, -2), b[..., None])[..., 0]
 
 
-def _g(data: TapData) -> float:
-    """The g-prior's ``g``: the unit-information choice ``g = N``."""
-    return float(data.n)
+#: ``a`` of the hyper-g/n prior on ``g`` (Liang et al. 2008: ``a = 3``).
+HYPER_G_A = 3.0
+#: Spacing of the trapezoid rule in :math:`\ln g`.
+_LN_G_STEP = 0.5
+
+
+def _ln_g_nodes(n: int) -> tuple[NDArray, NDArray]:
+    r"""Nodes :math:`u = \ln g` and log weights :math:`\ln(p(g)\,g\,\Delta u)` of the g-mixture.
+
+    Hyper-g/n prior :math:`p(g) = \frac{a-2}{2N}(1 + g/N)^{-a/2}` (proper for
+    :math:`a > 2`); nodes from :math:`g = e^{-2}` to :math:`N e^{32}`, beyond any
+    signal-to-noise ratio of a tap.
+    """
+    u = np.arange(-2.0, math.log(n) + 32.0, _LN_G_STEP)
+    g = np.exp(u)
+    a = HYPER_G_A
+    logw = math.log((a - 2) / (2 * n)) - 0.5 * a * np.log1p(g / n) + u + math.log(_LN_G_STEP)
+    return u, logw
+
+
+def _g_integrand(s0: NDArray, explained: NDArray, p: int, n: int) -> tuple[NDArray, NDArray]:
+    """Log integrand over the nodes of ln g, shape ``(K, G)``, and the nodes' ``g``."""
+    u, logw = _ln_g_nodes(n)
+    g = np.exp(u)
+    frac = g / (1.0 + g)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = s0[:, None] - frac[None, :] * explained[:, None]
+        val = -0.5 * p * np.log1p(g)[None, :] - 0.5 * (n - 1) * np.log(s) + logw[None, :]
+    return np.where(s > 0, val, -np.inf), g
 
 
 def family_log_marginal(model: TapModel, phi: ArrayLike, data: TapData) -> NDArray[np.float64]:
     r"""Log marginal likelihood :math:`\ln p(y \mid \phi)` of a family member (module docstring).
 
-    The offset (flat), the other linear coefficients (g-prior) and the noise sd
-    (Jeffreys) are integrated out exactly; the constant depends on ``N`` only, so values
-    of different models on the same window compare.
+    The offset (flat), the other linear coefficients (g-prior, ``g`` with the hyper-g/n
+    prior) and the noise sd (Jeffreys) are integrated out; the constant depends on ``N``
+    only, so values of different models on the same window compare.
 
     Parameters
     ----------
@@ -560,21 +594,42 @@ def family_log_marginal(model: TapModel, phi: ArrayLike, data: TapData) -> NDArr
     ne = _normal_equations(model, x, data)
     c = _centre(ne)
     n = data.n
-    g = _g(data)
-    s = c.s0 - g / (1.0 + g) * c.explained
-    ok = c.ok & (s > 0)
-    const = gammaln(0.5 * (n - 1)) - math.log(2.0) - 0.5 * (n - 1) * math.log(math.pi)
-    const -= 0.5 * model.n_linear * math.log1p(g)
+    ok = c.ok
     out = np.full(x.shape[0], -np.inf)
+    if not ok.any():
+        return out
+    integrand, _ = _g_integrand(c.s0[ok], c.explained[ok], model.n_linear, n)
+    const = gammaln(0.5 * (n - 1)) - math.log(2.0) - 0.5 * (n - 1) * math.log(math.pi)
     rho = ne.rho[ok]
-    out[ok] = (
-        const + 0.5 * np.log1p(-rho * rho) - 0.5 * np.log(c.a11[ok]) - 0.5 * (n - 1) * np.log(s[ok])
-    )
+    with np.errstate(divide="ignore"):
+        val = const + 0.5 * np.log1p(-rho * rho) - 0.5 * np.log(c.a11[ok])
+        val = val + logsumexp(integrand, axis=1)
+    out[ok] = np.where(np.isfinite(val), val, -np.inf)
     return out
 
 
+def g_prior_log_marginal(
+    model: TapModel, phi: ArrayLike, data: TapData, g: float
+) -> NDArray[np.float64]:
+    r""":math:`\ln p(y \mid \phi, g)`: the marginal at a fixed ``g`` (module docstring).
+
+    :func:`family_log_marginal` integrates it against the hyper-g/n prior; exposed for
+    checks against brute-force integration.
+    """
+    x = np.atleast_2d(np.asarray(phi, dtype=float))
+    ne = _normal_equations(model, x, data)
+    c = _centre(ne)
+    n = data.n
+    s = c.s0 - g / (1.0 + g) * c.explained
+    const = gammaln(0.5 * (n - 1)) - math.log(2.0) - 0.5 * (n - 1) * math.log(math.pi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        val = const + 0.5 * np.log1p(-(ne.rho**2)) - 0.5 * np.log(c.a11)
+        val = val - 0.5 * model.n_linear * math.log1p(g) - 0.5 * (n - 1) * np.log(s)
+    return np.where(c.ok & (s > 0), val, -np.inf)
+
+
 class FamilyConditional(NamedTuple):
-    r"""The exact conditional of the linear parameters and the noise given :math:`\phi`.
+    r"""The exact conditional of the linear parameters, ``g`` and the noise given :math:`\phi`.
 
     Attributes
     ----------
@@ -582,14 +637,18 @@ class FamilyConditional(NamedTuple):
         Posterior mean of the linear coefficients given :math:`\phi`, shape ``(K, p+1)``,
         order :attr:`TapModel.linear_names` (offset last) [m/s^2].
     scale_s : numpy.ndarray
-        :math:`S = S_0 - gR/(1+g)`, shape ``(K,)``: :math:`\sigma^2 \sim
-        \text{Inv-Gamma}(\text{dof}/2, S/2)`.
+        :math:`S = S_0 - \bar s R` at the posterior mean :math:`\bar s` of
+        :math:`g/(1+g)`, shape ``(K,)`` (about the residual sum of squares).
     dof : int
-        ``N - 1``.
-    shrink : float
-        :math:`g/(1+g)`.
-    chol, scale, a11, ax : numpy.ndarray
-        Factors of the centred Gram matrix, for the draws of :func:`draw_linear`.
+        ``N - 1``: :math:`\sigma^2 \mid g \sim \text{Inv-Gamma}(\text{dof}/2, S(g)/2)`.
+    shrink : numpy.ndarray
+        Posterior mean of :math:`g/(1+g)`, shape ``(K,)``.
+    chol, scale, a11, ax, rhs_offset : numpy.ndarray
+        Factors of the centred normal equations, for :func:`draw_linear`.
+    bhat, s0, explained : numpy.ndarray
+        Centred least-squares coefficients, :math:`S_0` and :math:`R`.
+    log_w_g, g_nodes : numpy.ndarray
+        Normalised log posterior weights of the ``g`` nodes, ``(K, G)``, and the nodes.
     rho : numpy.ndarray
         AR(1) coefficient per point (zeros for white noise).
     """
@@ -597,12 +656,17 @@ class FamilyConditional(NamedTuple):
     coef: NDArray[np.float64]
     scale_s: NDArray[np.float64]
     dof: int
-    shrink: float
+    shrink: NDArray[np.float64]
     chol: NDArray[np.float64]
     scale: NDArray[np.float64]
     a11: NDArray[np.float64]
     ax: NDArray[np.float64]
     rhs_offset: NDArray[np.float64]
+    bhat: NDArray[np.float64]
+    s0: NDArray[np.float64]
+    explained: NDArray[np.float64]
+    log_w_g: NDArray[np.float64]
+    g_nodes: NDArray[np.float64]
     rho: NDArray[np.float64]
 
 
@@ -611,37 +675,47 @@ def family_conditional(model: TapModel, phi: ArrayLike, data: TapData) -> Family
     x = np.atleast_2d(np.asarray(phi, dtype=float))
     ne = _normal_equations(model, x, data)
     c = _centre(ne)
-    g = _g(data)
-    shrink = g / (1.0 + g)
-    b = shrink * c.bhat
+    integrand, g = _g_integrand(c.s0, c.explained, model.n_linear, data.n)
+    log_w = integrand - logsumexp(integrand, axis=1, keepdims=True)
+    shrink = np.exp(log_w) @ (g / (1.0 + g))
+    b = shrink[:, None] * c.bhat
     offset = (ne.rhs[:, -1] - np.sum(c.ax * b, axis=1)) / c.a11
     s = c.s0 - shrink * c.explained
     return FamilyConditional(
         np.concatenate([b, offset[:, None]], axis=1), s, data.n - 1, shrink, c.chol, c.scale,
-        c.a11, c.ax, ne.rhs[:, -1], ne.rho,
+        c.a11, c.ax, ne.rhs[:, -1], c.bhat, c.s0, c.explained, log_w, g, ne.rho,
     )  # fmt: skip
 
 
 def draw_linear(
     cond: FamilyConditional, gen: np.random.Generator
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Exact draws of the innovation sd and the linear coefficients given each point.
+    r"""Exact draws of ``g``, the innovation sd and the linear coefficients given each point.
+
+    :math:`g` from its posterior weights on the nodes, then :math:`\sigma^2 \sim
+    \text{Inv-Gamma}((N-1)/2, S(g)/2)`, :math:`b \sim \mathcal N(\tfrac{g}{1+g}\hat b,
+    \tfrac{g}{1+g}\sigma^2 (\tilde X_c^T\tilde X_c)^{-1})`, then the offset.
 
     Returns
     -------
     sigma : numpy.ndarray
-        Innovation sd :math:`\\sigma` [m/s^2], shape ``(K,)`` (the noise sd for white
-        noise; the stationary sd is :math:`\\sigma/\\sqrt{1-\\rho^2}`).
+        Innovation sd :math:`\sigma` [m/s^2], shape ``(K,)`` (the noise sd for white
+        noise; the stationary sd is :math:`\sigma/\sqrt{1-\rho^2}`).
     coef : numpy.ndarray
         Shape ``(K, p+1)``, offset last [m/s^2].
     """
     k = cond.coef.shape[0]
     p = cond.chol.shape[1]
-    sigma2 = cond.scale_s / gen.chisquare(cond.dof, size=k)
+    cdf = np.cumsum(np.exp(cond.log_w_g), axis=1)
+    idx = np.minimum(np.sum(cdf < gen.random(k)[:, None] * cdf[:, -1:], axis=1), cdf.shape[1] - 1)
+    g = cond.g_nodes[idx]
+    frac = g / (1.0 + g)
+    s = cond.s0 - frac * cond.explained
+    sigma2 = s / gen.chisquare(cond.dof, size=k)
     z = gen.standard_normal((k, p))
-    # b = mean + sqrt(shrink) sigma D^-1 L^-T z  (centred Gram = D L L^T D)
+    # b = frac bhat + sqrt(frac) sigma D^-1 L^-T z  (centred Gram = D L L^T D)
     dev = _solve_upper(cond.chol, z) / cond.scale
-    b = cond.coef[:, :-1] + np.sqrt(cond.shrink * sigma2)[:, None] * dev
+    b = frac[:, None] * cond.bhat + np.sqrt(frac * sigma2)[:, None] * dev
     mean_c = (cond.rhs_offset - np.sum(cond.ax * b, axis=1)) / cond.a11
     c = mean_c + np.sqrt(sigma2 / cond.a11) * gen.standard_normal(k)
     return np.sqrt(sigma2), np.concatenate([b, c[:, None]], axis=1)
@@ -680,7 +754,7 @@ def family_mean_signal(
 
 
 def innovations(residual: ArrayLike, rho: float) -> NDArray[np.float64]:
-    r"""Prewhitened residuals: :math:`e_0 = \sqrt{1-\rho^2}\,r_0`, :math:`e_k = r_k - \rho r_{k-1}`.
+    r"""Prewhitened residuals :math:`e_0 = \sqrt{1-\rho^2}\,r_0`, :math:`e_k = r_k-\rho r_{k-1}`.
 
     Independent :math:`\mathcal N(0, \sigma^2)` under the AR(1) model (``rho = 0``:
     the residuals themselves). Works on the last axis.

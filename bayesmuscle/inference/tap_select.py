@@ -75,7 +75,7 @@ MAX_ROUNDS = 4
 #: sqrt N) for the AR(1) noise model.
 SCREEN = {"mode3": 12.0, "relaxation": 8.0, "creep": 8.0, "rho_z": 3.0}
 #: Newton iterations per fit, and the convergence tolerance on the predicted gain [nats].
-MAX_NEWTON = 30
+MAX_NEWTON = 15
 GAIN_TOL = 1e-4
 #: Typical posterior standard deviations, the first finite-difference steps of a
 #: coordinate that has no estimate yet.
@@ -91,7 +91,7 @@ _FIRST_STEP = {
 
 
 class ModelFit(NamedTuple):
-    """The Laplace approximation of one model's posterior of :math:`\\phi`.
+    r"""The Laplace approximation of one model's posterior of :math:`\\phi`.
 
     Attributes
     ----------
@@ -120,7 +120,7 @@ class ModelFit(NamedTuple):
 
     @property
     def sd(self) -> NDArray[np.float64]:
-        """Laplace standard deviations of :math:`\\phi`."""
+        r"""Laplace standard deviations of :math:`\\phi`."""
         return np.sqrt(np.diag(self.cov))
 
 
@@ -134,7 +134,7 @@ def _smooth_log_prior(prior: FamilyPrior, phi: NDArray) -> NDArray:
 def log_posterior_function(
     model: TapModel, data: TapData, prior: FamilyPrior
 ) -> Callable[[NDArray], NDArray]:
-    """Vectorised :math:`\\ln p(y\\mid\\phi) + \\ln p(\\phi)` (normalised; ``-inf`` outside the box)."""
+    r"""Vectorised :math:`\ln p(y\mid\phi) + \ln p(\phi)` (normalised; ``-inf`` off the box)."""
     box = prior.bounds(model, data.dt_s)
 
     def log_prob(phi: NDArray) -> NDArray:
@@ -220,25 +220,33 @@ def fit_model(
     n_evals = 0
     converged = False
     hess = -np.diag(1.0 / (2 * h) ** 2)
-    f0 = -np.inf
+    floor = 1.0 / (width * width).max()
+    fv = objective(x + stencil * h)
+    n_evals += fv.size
     for _ in range(MAX_NEWTON):
-        fv = objective(x + stencil * h)
-        n_evals += fv.size
-        f0 = fv[0]
-        if not np.isfinite(f0):
+        if not np.isfinite(fv[0]):
             break
         if not np.all(np.isfinite(fv)):
             h = 0.5 * h
+            fv = objective(x + stencil * h)
+            n_evals += fv.size
             continue
         grad, hess = _derivatives(fv, h)
         w, v = np.linalg.eigh(-hess)
-        floor = 1.0 / (width * width).max()
         wf = np.maximum(w, floor)
-        delta = v @ ((v.T @ grad) / wf)
+        sd = np.sqrt(np.maximum(np.einsum("ij,j,ij->i", v, 1.0 / wf, v), 1e-300))
+        # active set: coordinates at a bound whose gradient points out of the box
+        tiny = 1e-9 * width
+        active = ((x <= box[0] + tiny) & (grad < 0)) | ((x >= box[1] - tiny) & (grad > 0))
+        free = ~active
+        delta = np.zeros(d)
+        if free.any():
+            sub = -hess[np.ix_(free, free)]
+            ws, vs = np.linalg.eigh(sub)
+            delta[free] = vs @ ((vs.T @ grad[free]) / np.maximum(ws, floor))
         gain = 0.5 * float(grad @ delta)
-        sd = np.sqrt(np.maximum(np.diag(v @ np.diag(1.0 / wf) @ v.T), 1e-300))
         h_new = np.clip(0.5 * sd, 1e-6 * width, 0.05 * width)
-        steps_ok = np.all((h_new < 2.5 * h) & (h_new > 0.4 * h))
+        steps_ok = np.all(((h_new < 2.5 * h) & (h_new > 0.4 * h)) | active)
         if w.min() > 0 and gain < GAIN_TOL and steps_ok:
             converged = True
             break
@@ -246,13 +254,15 @@ def fit_model(
         lim = np.max(np.abs(delta) / np.minimum(4 * sd + 4 * h, 0.25 * width))
         if lim > 1:
             delta = delta / lim
-        cands = np.clip(x + np.outer([1.0, 0.4, 0.1], delta), box[0], box[1])
-        fc = objective(cands)
-        n_evals += fc.size
-        best = int(np.argmax(fc))
-        if fc[best] > f0:
-            x = cands[best]
-        h = h_new
+        if gain < GAIN_TOL:  # at the mode already: only the steps change
+            delta = 0.0 * delta
+        for shrink in (1.0, 0.3, 0.1, 0.0):
+            x_new = np.clip(x + shrink * delta, box[0], box[1])
+            fv_new = objective(x_new + stencil * h_new)
+            n_evals += fv_new.size
+            if fv_new[0] >= fv[0] - 1e-9 or shrink == 0.0:
+                break
+        x, fv, h = x_new, fv_new, h_new
     # Laplace covariance from the last Hessian (negative definite where the fit converged)
     w, v = np.linalg.eigh(-hess)
     floor = 1.0 / (width * width).max()
@@ -355,8 +365,16 @@ def _exp_score(e: NDArray, rho: float, rates: NDArray, t: NDArray) -> tuple[floa
     return float(score[k]), float(rates[k])
 
 
-def _mode3_score(e: NDArray, fit: ModelFit, data: TapData, prior: FamilyPrior):
-    """Best score of a damped complex exponential in the mode-3 band, and its ratio."""
+def _mode3_score(
+    e: NDArray, fit: ModelFit, data: TapData, prior: FamilyPrior, below: bool = False
+) -> tuple[float, float]:
+    r"""Best score of a damped complex exponential in the mode-3 band, and its frequency ratio.
+
+    ``below``: search ``[f1 / 3.2, f1 / 1.2]`` instead (the current mode 1 may be mode 3
+    of a weaker first mode). The score is the reduction of the prewhitened residual sum
+    of squares by one damped complex exponential (decay rate of mode 1) in units of the
+    residual variance, :math:`2|\sum_k e_k z^k|^2 / (\sum_k |z|^{2k}\,s^2)`.
+    """
     beta, f1 = math.exp(fit.phi[0]), math.exp(fit.phi[1])
     alpha = beta * f1
     t = data.time_s
@@ -365,7 +383,10 @@ def _mode3_score(e: NDArray, fit: ModelFit, data: TapData, prior: FamilyPrior):
     spec = np.abs(np.fft.rfft((e - e.mean()) * env, n_fft)) ** 2
     freqs = np.fft.rfftfreq(n_fft, data.dt_s)
     lo, hi = prior.f3_ratio
-    band = (freqs >= lo * f1) & (freqs <= min(hi * f1, 0.45 / data.dt_s))
+    if below:
+        band = (freqs >= max(f1 / hi, prior.mode1.f_hz[0])) & (freqs <= f1 / lo)
+    else:
+        band = (freqs >= lo * f1) & (freqs <= min(hi * f1, 0.45 / data.dt_s))
     if not band.any():
         return 0.0, 1.0
     energy = float(np.sum(env * env))
@@ -373,6 +394,21 @@ def _mode3_score(e: NDArray, fit: ModelFit, data: TapData, prior: FamilyPrior):
     idx = np.flatnonzero(band)
     k = idx[int(np.argmax(spec[idx]))]
     return float(2 * spec[k] / (energy * s2)), float(freqs[k] / f1)
+
+
+def _swapped(fit: ModelFit, new: TapModel, ratio_below: float) -> tuple[NDArray, NDArray]:
+    """Start of ``new`` (with mode 3) where the current mode 1 becomes mode 3."""
+    old = dict(zip(fit.model.names, fit.phi, strict=True))
+    ln_alpha = old["ln_beta"] + old["ln_f_hz"]
+    ln_f_low = old["ln_f_hz"] + math.log(ratio_below)
+    values = {
+        "ln_beta": ln_alpha - ln_f_low,
+        "ln_f_hz": ln_f_low,
+        "ln_f3_ratio": -math.log(ratio_below),
+        "ln_alpha3_ratio": 0.0,
+    }
+    start = [values.get(n, old.get(n, 0.0)) for n in new.names]
+    return np.array(start), np.array([_FIRST_STEP[n] for n in new.names])
 
 
 def _extend(fit: ModelFit, new: TapModel, values: dict[str, float]) -> tuple[NDArray, NDArray]:
@@ -411,6 +447,11 @@ def _candidates(fit: ModelFit, data: TapData, prior: FamilyPrior):
             for kind in ("shared", "own"):
                 new = m.replace(mode3=kind)
                 out.append((new, *_extend(fit, new, vals)))
+        score, ratio = _mode3_score(e, fit, data, prior, below=True)
+        if score > SCREEN["mode3"]:
+            for kind in ("shared", "own"):
+                new = m.replace(mode3=kind)
+                out.append((new, *_swapped(fit, new, ratio)))
     if not m.relaxation:
         new = m.replace(relaxation=True)
         box = prior.bounds(new, data.dt_s)

@@ -121,7 +121,6 @@ from .._random import RNGLike, as_generator
 from ..bounds import crb_damped_sinusoid
 from ..device import DEFAULT_PROBE_MASS_KG, DeviceParameters, device_parameters
 from ..errors import InputError
-from ..model import n_from_beta
 from ..recording import Recording
 from .sampling import (
     Diagnostics,
@@ -130,13 +129,22 @@ from .sampling import (
     Summary,
     diagnostics_of,
     load_netcdf,
-    sample,
     save_netcdf,
     summarize,
     to_inference_data,
 )
 from .tap_data import TapData, TapPrior, tap_window
 from .tap_data import block_powers as _powers
+from .tap_family import FamilyPrior, TapModel
+from .tap_posterior import (
+    draw_phi,
+    pointwise_log_likelihood,
+    posterior_variables,
+    predictive_draws,
+    predictive_p_value,
+)
+from .tap_qc import TapChecks, quality_checks
+from .tap_select import select_model
 
 __all__ = [
     "SAMPLED_NAMES",
@@ -588,16 +596,19 @@ def tap_laplace(
     return TapLaplace(mode, _laplace_cov(mode, data), data, device, prior)
 
 
-def _initial_factory(mode: NDArray, cov: NDArray, prior: TapPrior):
-    """Walker starts: draws of the Laplace approximation, reflected into the prior box."""
-    chol = np.linalg.cholesky(cov)
-    lb = prior.log_bounds
-
-    def initial(gen: np.random.Generator, n: int) -> NDArray:
-        x = mode + gen.standard_normal((n, 2)) @ chol.T
-        return np.clip(x, lb[0] + 1e-9, lb[1] - 1e-9)
-
-    return initial
+#: Posterior variables beyond mode 1's, summarised in the JSON ``extra`` object when present.
+EXTRA_VARIABLES = (
+    "rho_noise",
+    "f3_hz",
+    "omega_n3_rad_s",
+    "alpha3_per_s",
+    "amplitude3_m_s2",
+    "relaxation_rate_per_s",
+    "relaxation_amplitude_m_s2",
+    "creep_rate_per_s",
+    "creep_amplitude_m_s2",
+)
+_ONE_MODE = TapModel().descriptor
 
 
 class TapResult(NamedTuple):
@@ -608,18 +619,30 @@ class TapResult(NamedTuple):
     idata : arviz.InferenceData
         Groups ``posterior`` (``beta``, ``n``, ``f_hz``, ``omega_n_rad_s``,
         ``alpha_per_s``, ``omega_d_rad_s``, ``b_cos_m_s2``, ``b_sin_m_s2``,
-        ``offset_m_s2``, ``amplitude_m_s2``, ``phase_rad``, ``sigma_m_s2``),
-        ``sample_stats``, ``log_likelihood`` (``acceleration_m_s2`` per window
-        sample, when computed), ``posterior_predictive`` (optional),
-        ``observed_data`` and ``constant_data`` (``time_s``, model time of the window).
+        ``offset_m_s2``, ``amplitude_m_s2``, ``phase_rad``, ``sigma_m_s2``, and those of
+        :data:`EXTRA_VARIABLES` the tap's model has), ``sample_stats``,
+        ``log_likelihood`` (``acceleration_m_s2`` per window sample, when computed),
+        ``posterior_predictive`` (optional), ``observed_data`` and ``constant_data``
+        (``time_s``, model time of the window).
     device : DeviceParameters or None
         Device-style parameters (``None`` if they could not be computed).
     beta, n, f_hz, omega_n_rad_s, alpha_per_s : Summary
-        Posterior summaries (mean, sd, 95 % HDI).
+        Posterior summaries (mean, sd, 95 % HDI) of mode 1.
     diagnostics : Diagnostics
-        Convergence diagnostics of the run.
+        Diagnostics of the draws (importance sampling: the weights' ESS and k-hat;
+        emcee: ESS, R-hat, IAT).
     prior : TapPrior
     source : str or None
+    tap_model : str
+        The tap model chosen (:attr:`~bayesmuscle.inference.tap_family.TapModel.descriptor`).
+    checks : TapChecks or None
+        QC flags with reasons and the residual checks.
+    method : str
+        ``"psis"`` (Laplace corrected by importance sampling) or ``"emcee"``.
+    khat : float
+        Pareto k-hat of the importance weights (``nan`` if not run).
+    models_tried : tuple of (str, float)
+        Models fitted during the selection and their log evidences.
     """
 
     idata: Any
@@ -632,17 +655,32 @@ class TapResult(NamedTuple):
     diagnostics: Diagnostics
     prior: TapPrior
     source: str | None
+    tap_model: str = _ONE_MODE
+    checks: TapChecks | None = None
+    method: str = "emcee"
+    khat: float = math.nan
+    models_tried: tuple[tuple[str, float], ...] = ()
 
     @property
     def converged(self) -> bool:
         """Whether the run met every convergence criterion."""
         return bool(self.diagnostics.converged)
 
+    @property
+    def flags(self) -> tuple[str, ...]:
+        """QC flags of the tap (empty if none)."""
+        return () if self.checks is None else self.checks.flags
+
+    def extra(self) -> dict[str, Summary]:
+        """Summaries of the :data:`EXTRA_VARIABLES` the posterior holds."""
+        post = self.idata.posterior
+        return {k: summarize(np.asarray(post[k])) for k in EXTRA_VARIABLES if k in post}
+
     def to_dict(self) -> dict[str, Any]:
-        """The CLI's JSON object (without ``file``): device, SUMMARYs, diagnostics."""
+        """The CLI's JSON object (without ``file``): device, SUMMARYs, diagnostics, model, QC."""
         keys = ("F_hz", "D", "S_n_per_m", "R_ms", "C")
         dev = self.device._asdict() if self.device is not None else {}
-        return {
+        out: dict[str, Any] = {
             "device": {k: dev.get(k) for k in keys},
             "beta": self.beta.to_dict(),
             "n": self.n.to_dict(),
@@ -652,19 +690,22 @@ class TapResult(NamedTuple):
                 "rhat_max": self.diagnostics.rhat_max,
                 "converged": bool(self.diagnostics.converged),
             },
+            "tap_model": self.tap_model,
+            "posterior_method": {
+                "method": self.method,
+                "khat": None if not math.isfinite(self.khat) else float(self.khat),
+            },
+            "extra": {k: v.to_dict() for k, v in self.extra().items()},
+            "models_tried": [
+                {"tap_model": m, "log_evidence": float(e) if math.isfinite(e) else None}
+                for m, e in self.models_tried
+            ],
         }
-
-
-def _conditional_draws(
-    alpha: NDArray, omega: NDArray, data: TapData, gen: np.random.Generator
-) -> tuple[NDArray, NDArray]:
-    """Exact draws of ``sigma`` and ``b = (b_1, b_2, c)`` given each ``(alpha, omega)``."""
-    cond = tap_conditional(alpha, omega, data)
-    sigma2 = cond.rss / gen.chisquare(cond.dof, size=alpha.shape)
-    chol = np.linalg.cholesky(cond.cov_unscaled)
-    z = gen.standard_normal((*alpha.shape, 3))
-    b = cond.coef + np.sqrt(sigma2)[..., None] * np.einsum("...ij,...j->...i", chol, z)
-    return np.sqrt(sigma2), b
+        if self.checks is not None:
+            chk = self.checks.to_dict()
+            out["qc"] = {"flags": chk.pop("flags"), "reasons": chk.pop("reasons")}
+            out["residual_checks"] = chk
+        return out
 
 
 def _summaries(post) -> dict[str, Summary]:
@@ -684,20 +725,20 @@ def analyze_tap(
     predictive: bool = False,
     rng: RNGLike = None,
     warn: bool = True,
+    method: str = "auto",
+    family: bool = True,
 ) -> TapResult:
-    r"""Sample the posterior of one tap's decrement and frequency (module docstring).
+    r"""The posterior of one tap under its chosen model (module docstring).
 
-    Steps: check the recording (:func:`~bayesmuscle.recording.check_tap`); compute
-    the device-style parameters; find the posterior mode from the device's
-    ``(D, F_peak_hz)`` and ``(D, F_hz)`` and the two best points of a coarse grid
-    over the prior box (spacing 0.01 in ``ln f``), each refined by a vectorised
-    pattern search (so a failing device computation only removes seeds); take the
-    Laplace approximation there (the Fisher information of
-    :func:`~bayesmuscle.bounds.crb_damped_sinusoid`); run
-    :func:`~bayesmuscle.inference.sampling.sample` on :math:`(\ln\beta, \ln f)`
-    with walkers started from it and independence proposals built on it
-    (``moves="independence"``); draw the conditional ``sigma`` and linear
-    coefficients per stored draw; build the InferenceData.
+    Steps: check the recording (:func:`~bayesmuscle.recording.check_tap`); compute the
+    device-style parameters; choose the tap's model from the family by its Laplace
+    evidence (:func:`~bayesmuscle.inference.tap_select.select_model`); run the QC
+    checks (:func:`~bayesmuscle.inference.tap_qc.quality_checks`); draw the nonlinear
+    parameters from the Laplace approximation corrected by Pareto-smoothed importance
+    sampling, falling back to emcee where k-hat or the ESS say so
+    (:func:`~bayesmuscle.inference.tap_posterior.draw_phi`); draw the linear
+    parameters, ``g`` and the noise exactly given each draw; compute the posterior
+    predictive p-value; build the InferenceData.
 
     Parameters
     ----------
@@ -706,7 +747,8 @@ def analyze_tap(
     prior : TapPrior, optional
         Default ``TapPrior()`` (beta in [0.1, 3], f in [6, 60] Hz, log-uniform).
     config : SamplerConfig, optional
-        Default :data:`TAP_SAMPLER_CONFIG`.
+        Default :data:`TAP_SAMPLER_CONFIG` (the emcee fallback; its ``min_ess`` also
+        applies to the importance draws).
     m_probe_kg : float, default 0.039
         Probe mass for the device's stiffness S [kg].
     pointwise : bool, default True
@@ -714,10 +756,14 @@ def analyze_tap(
     predictive : bool, default False
         Store posterior-predictive replicates of the window (``N`` per draw).
     rng : numpy.random.Generator, int or None
-        Source of all randomness (walkers, emcee, conditional draws).
+        Source of all randomness (proposals, resampling, emcee, conditional draws).
     warn : bool, default True
         Issue a :class:`~bayesmuscle.errors.ConvergenceWarning` if not converged
         (the result's ``diagnostics.converged`` is ``False`` either way).
+    method : {"auto", "psis", "emcee"}, default "auto"
+        How the nonlinear parameters are drawn.
+    family : bool, default True
+        Choose the model from the family; ``False``: the one-mode white-noise model.
 
     Returns
     -------
@@ -732,65 +778,55 @@ def analyze_tap(
     prior = prior or TapPrior()
     cfg = config or TAP_SAMPLER_CONFIG
     gen = as_generator(rng)
-    lap = tap_laplace(recording, prior=prior, m_probe_kg=m_probe_kg)
+    data = tap_window(recording, prior)
+    try:
+        device = device_parameters(recording, m_probe_kg=m_probe_kg)
+    except InputError:
+        device = None
+    fprior = FamilyPrior(mode1=prior)
+    selection = select_model(data, fprior, family=family)
+    fit = selection.fit
+    checks = quality_checks(data, fit)
     where = recording.source or "recording"
-    log_prob = tap_log_posterior(lap.data, prior)
-    result = sample(
-        log_prob, _initial_factory(lap.theta, lap.cov, prior), names=SAMPLED_NAMES,
-        config=cfg, vectorize=True, rng=gen, label=f"tap {where}", warn=warn,
-        approximation=(lap.theta, lap.cov),
+    result, used, khat = draw_phi(
+        fit, data, fprior, cfg, gen, method=method, label=f"tap {where}", warn=warn
+    )
+    post, internals = posterior_variables(fit.model, result.samples, data, gen)
+    checks = checks._replace(ppp=predictive_p_value(fit.model, internals, data, gen))
+    idata = _build_idata(
+        result, post, internals, fit.model, data, prior, device, gen, pointwise, predictive,
+        {"posterior_method": used, "khat": khat, "checks": checks, "tried": selection.tried},
     )  # fmt: skip
-    device = lap.device
-    idata = _build_idata(result, lap.data, prior, device, gen, pointwise, predictive)
-    summ = _summaries(idata.posterior)
-    return TapResult(idata, device, **summ, diagnostics=result.diagnostics, prior=prior,
-                     source=recording.source)  # fmt: skip
+    return TapResult(
+        idata, device, **_summaries(idata.posterior), diagnostics=result.diagnostics,
+        prior=prior, source=recording.source, tap_model=fit.model.descriptor, checks=checks,
+        method=used, khat=khat, models_tried=selection.tried,
+    )  # fmt: skip
 
 
 def _build_idata(
     result: MCMCResult,
+    post: dict[str, NDArray],
+    internals: dict[str, NDArray],
+    model: TapModel,
     data: TapData,
     prior: TapPrior,
     device: DeviceParameters | None,
     gen: np.random.Generator,
     pointwise: bool,
     predictive: bool,
+    extra: dict[str, Any],
 ):
-    theta = result.samples  # (chains, draws, 2)
-    beta = np.exp(theta[..., 0])
-    f = np.exp(theta[..., 1])
-    alpha = beta * f
-    omega = _TWO_PI * f
-    n = np.asarray(n_from_beta(beta))
-    sigma, b = _conditional_draws(alpha, omega, data, gen)
-    post = {
-        "beta": beta,
-        "n": n,
-        "f_hz": f,
-        "omega_n_rad_s": omega / np.sqrt(1.0 - n * n),
-        "alpha_per_s": alpha,
-        "omega_d_rad_s": omega,
-        "b_cos_m_s2": b[..., 0],
-        "b_sin_m_s2": b[..., 1],
-        "offset_m_s2": b[..., 2],
-        "amplitude_m_s2": np.hypot(b[..., 0], b[..., 1]),
-        "phase_rad": np.arctan2(-b[..., 1], b[..., 0]),
-        "sigma_m_s2": sigma,
-    }
+    shape = result.samples.shape[:2]
     log_lik = pp = None
-    if pointwise or predictive:
-        shape = alpha.shape
-        mu = tap_mean_signal(alpha.ravel(), omega.ravel(), b.reshape(-1, 3), data)
-        sig = sigma.reshape(-1, 1)
-        y = data.acceleration_m_s2
-        if pointwise:
-            resid = (y - mu) / sig
-            ll = -0.5 * resid * resid - np.log(sig) - 0.5 * math.log(_TWO_PI)
-            log_lik = {"acceleration_m_s2": ll.reshape(*shape, data.n)}
-        if predictive:
-            rep = mu + sig * gen.standard_normal(mu.shape)
-            pp = {"acceleration_m_s2": rep.reshape(*shape, data.n)}
-        del mu
+    if pointwise:
+        ll = pointwise_log_likelihood(model, internals, data)
+        log_lik = {"acceleration_m_s2": ll.reshape(*shape, data.n)}
+    if predictive:
+        rep = predictive_draws(model, internals, data, gen)
+        pp = {"acceleration_m_s2": rep.reshape(*shape, data.n)}
+    checks: TapChecks = extra["checks"]
+    khat = extra["khat"]
     attrs = {
         "model": "bayesmuscle.inference.tap",
         "prior": json.dumps(prior.to_dict()),
@@ -798,7 +834,16 @@ def _build_idata(
         "source": data.source or "",
         "window_start_s": data.t_start_s,
         "dt_s": data.dt_s,
+        "tap_model": model.descriptor,
+        "posterior_method": extra["posterior_method"],
+        "khat": float(khat),
+        "qc": json.dumps(checks.to_dict()),
+        "models_tried": json.dumps(
+            [[m, e if math.isfinite(e) else None] for m, e in extra["tried"]]
+        ),
     }
+    if extra["posterior_method"] == "psis":
+        attrs["inference_library"] = "bayesmuscle.inference.importance (PSIS)"
     return to_inference_data(
         result,
         transform=lambda _samples: post,
@@ -815,7 +860,8 @@ def _build_idata(
 def save_tap_result(result: TapResult, path: str | os.PathLike[str]) -> Path:
     """Save a :class:`TapResult` as netCDF (:func:`~bayesmuscle.inference.sampling.save_netcdf`).
 
-    The device parameters and the prior travel in the posterior's attributes.
+    The device parameters, the prior, the tap model and the QC travel in the
+    posterior's attributes.
     """
     return save_netcdf(result.idata, path)
 
@@ -836,7 +882,22 @@ def load_tap_result(path: str | os.PathLike[str]) -> TapResult:
     device = DeviceParameters(**dev) if dev else None
     prior = TapPrior.from_dict(json.loads(attrs["prior"]))
     source = attrs.get("source") or None
+    qc = json.loads(attrs.get("qc", "null"))
+    checks = None
+    if qc is not None:
+        checks = TapChecks(
+            tuple(qc["flags"]), tuple(qc["reasons"]), int(qc["n_positive_peaks"]),
+            float(qc["snr_db"]), float(qc["ljung_box_q"]), float(qc["ljung_box_p"]),
+            int(qc["ljung_box_lags"]), float(qc["max_abs_z"]), qc.get("ppp"),
+        )  # fmt: skip
+    khat = float(attrs.get("khat", math.nan))
+    tried = tuple(
+        (str(m), math.nan if e is None else float(e))
+        for m, e in json.loads(attrs.get("models_tried", "[]"))
+    )
     return TapResult(
         idata, device, **_summaries(idata.posterior), diagnostics=diagnostics_of(idata),
-        prior=prior, source=source,
+        prior=prior, source=source, tap_model=str(attrs.get("tap_model", _ONE_MODE)),
+        checks=checks, method=str(attrs.get("posterior_method", "emcee")),
+        khat=khat, models_tried=tried,
     )  # fmt: skip

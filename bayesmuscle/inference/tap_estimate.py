@@ -111,7 +111,7 @@ def _y_from_beta_f(beta: float, f_hz: float, cov_lnbeta_lnf: NDArray) -> tuple[N
 
     :math:`n = \beta/\sqrt{4\pi^2+\beta^2}`, :math:`\omega_n = 2\pi f/\sqrt{1-n^2} =
     f\sqrt{4\pi^2+\beta^2}`, so the Jacobian is
-    :math:`\begin{pmatrix} 4\pi^2/q & 0 \\ \beta^2/q & 1\end{pmatrix}`,
+    :math:`\begin{pmatrix} 4\pi^2/q & 0 \ \beta^2/q & 1\end{pmatrix}`,
     :math:`q = 4\pi^2 + \beta^2`.
     """
     q = _TWO_PI**2 + beta * beta

@@ -106,7 +106,7 @@ from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import gammaln, logsumexp
+from scipy.special import gammaln
 
 from .tap_data import TapData, TapPrior
 
@@ -159,7 +159,7 @@ class TapModel:
 
     @property
     def names(self) -> tuple[str, ...]:
-        r"""Names of the nonlinear parameters :math:`\\phi`, in order."""
+        r"""Names of the nonlinear parameters :math:`\phi`, in order."""
         out = ["ln_beta", "ln_f_hz"]
         if self.mode3 != "no":
             out.append("ln_f3_ratio")
@@ -234,14 +234,14 @@ class FamilyPrior:
     mode1 : TapPrior
         Decrement and damped frequency of mode 1.
     f3_ratio : (float, float), default (1.2, 3.2)
-        Bounds of :math:`\\omega_3/\\omega_1` (log-uniform).
+        Bounds of :math:`\omega_3/\omega_1` (log-uniform).
     alpha3_ratio : (float, float), default (0.25, 2.0)
-        Bounds of :math:`\\alpha_3/\\alpha_1` (log-uniform; ``mode3="own"``).
+        Bounds of :math:`\alpha_3/\alpha_1` (log-uniform; ``mode3="own"``).
     relaxation_rate_per_s : (float, float), default (50, 3000)
-        Bounds of the relaxation rate :math:`\\lambda` [1/s] (log-uniform; capped at
+        Bounds of the relaxation rate :math:`\lambda` [1/s] (log-uniform; capped at
         the sampling rate).
     creep_rate_per_s : (float, float), default (0.5, 50)
-        Bounds of the creep rate :math:`\\kappa` [1/s] (log-uniform).
+        Bounds of the creep rate :math:`\kappa` [1/s] (log-uniform).
     rho : (float, float), default (-0.5, 0.98)
         Bounds of the AR(1) coefficient (uniform).
     """
@@ -265,7 +265,7 @@ class FamilyPrior:
         object.__setattr__(self, "rho", (lo, hi))
 
     def bounds(self, model: TapModel, dt_s: float) -> NDArray[np.float64]:
-        r"""Box of :math:`\\phi` for ``model``, shape ``(2, dim)`` (rows low, high)."""
+        r"""Box of :math:`\phi` for ``model``, shape ``(2, dim)`` (rows low, high)."""
         lb = self.mode1.log_bounds
         lo, hi = [lb[0, 0], lb[0, 1]], [lb[1, 0], lb[1, 1]]
         logs = []
@@ -287,9 +287,9 @@ class FamilyPrior:
         return np.array([lo, hi])
 
     def log_density(self, model: TapModel, phi: ArrayLike, dt_s: float) -> NDArray[np.float64]:
-        r"""Normalised log prior density of :math:`\\phi`, ``-inf`` outside the box.
+        r"""Normalised log prior density of :math:`\phi`, ``-inf`` outside the box.
 
-        Uniform in every coordinate of :math:`\\phi` (log-uniform in the rates and
+        Uniform in every coordinate of :math:`\phi` (log-uniform in the rates and
         ratios) except ``(ln beta, ln f)``, which follow :attr:`mode1`.
         """
         x = np.asarray(phi, dtype=float)
@@ -539,33 +539,42 @@ def _solve_upper(chol: NDArray, b: NDArray) -> NDArray:
 
 #: ``a`` of the hyper-g/n prior on ``g`` (Liang et al. 2008: ``a = 3``).
 HYPER_G_A = 3.0
-#: Spacing of the trapezoid rule in :math:`\ln g`.
+#: Trapezoid rule in :math:`u = \ln g`: spacing and window around the integrand's peak.
 _LN_G_STEP = 0.5
-
-
-def _ln_g_nodes(n: int) -> tuple[NDArray, NDArray]:
-    r"""Nodes :math:`u = \ln g` and log weights :math:`\ln(p(g)\,g\,\Delta u)` of the g-mixture.
-
-    Hyper-g/n prior :math:`p(g) = \frac{a-2}{2N}(1 + g/N)^{-a/2}` (proper for
-    :math:`a > 2`); nodes from :math:`g = e^{-2}` to :math:`N e^{32}`, beyond any
-    signal-to-noise ratio of a tap.
-    """
-    u = np.arange(-2.0, math.log(n) + 32.0, _LN_G_STEP)
-    g = np.exp(u)
-    a = HYPER_G_A
-    logw = math.log((a - 2) / (2 * n)) - 0.5 * a * np.log1p(g / n) + u + math.log(_LN_G_STEP)
-    return u, logw
+_LN_G_WINDOW = np.arange(-8.0, 12.0 + 1e-9, _LN_G_STEP)
 
 
 def _g_integrand(s0: NDArray, explained: NDArray, p: int, n: int) -> tuple[NDArray, NDArray]:
-    """Log integrand over the nodes of ln g, shape ``(K, G)``, and the nodes' ``g``."""
-    u, logw = _ln_g_nodes(n)
+    r"""Log integrand of the hyper-g/n mixture on nodes of :math:`u = \ln g`, and the nodes' ``g``.
+
+    :math:`\int_0^\infty p(y\mid\phi,g)\,p(g)\,dg = \int p(y\mid\phi,e^u)\,p(e^u)\,e^u\,du`
+    with the hyper-g/n prior :math:`p(g) = \frac{a-2}{2N}(1 + g/N)^{-a/2}` (proper for
+    :math:`a > 2`). The integrand is smooth and unimodal in ``u`` with tails
+    :math:`e^{u}` (left) and :math:`e^{-(p+a-2)u/2}` (right); the trapezoid rule
+    (spacing 0.5) runs over ``[-8, 12]`` around the local empirical-Bayes
+    :math:`\hat g = \max(F - 1, e^{-2})`, :math:`F = \frac{R/p}{(S_0-R)/(N-1-p)}`
+    (Liang et al., sec. 2.3), per point. Shapes: ``(K, G)``.
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = (explained / p) / (np.maximum(s0 - explained, 1e-300 * s0) / max(n - 1 - p, 1))
+        u0 = np.log(np.maximum(f - 1.0, math.exp(-2.0)))
+    u = u0[:, None] + _LN_G_WINDOW[None, :]
     g = np.exp(u)
     frac = g / (1.0 + g)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = s0[:, None] - frac[None, :] * explained[:, None]
-        val = -0.5 * p * np.log1p(g)[None, :] - 0.5 * (n - 1) * np.log(s) + logw[None, :]
+    a = HYPER_G_A
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        s = s0[:, None] - frac * explained[:, None]
+        lg1 = np.logaddexp(0.0, u)  # ln(1 + g) without overflow
+        logw = math.log((a - 2) / (2 * n)) - 0.5 * a * np.logaddexp(0.0, u - math.log(n))
+        val = -0.5 * p * lg1 - 0.5 * (n - 1) * np.log(s) + logw + u + math.log(_LN_G_STEP)
     return np.where(s > 0, val, -np.inf), g
+
+
+def _logsumexp_rows(x: NDArray) -> NDArray:
+    m = np.max(x, axis=1)
+    safe = np.where(np.isfinite(m), m, 0.0)
+    with np.errstate(divide="ignore"):
+        return safe + np.log(np.sum(np.exp(x - safe[:, None]), axis=1))
 
 
 def family_log_marginal(model: TapModel, phi: ArrayLike, data: TapData) -> NDArray[np.float64]:
@@ -603,7 +612,7 @@ def family_log_marginal(model: TapModel, phi: ArrayLike, data: TapData) -> NDArr
     rho = ne.rho[ok]
     with np.errstate(divide="ignore"):
         val = const + 0.5 * np.log1p(-rho * rho) - 0.5 * np.log(c.a11[ok])
-        val = val + logsumexp(integrand, axis=1)
+        val = val + _logsumexp_rows(integrand)
     out[ok] = np.where(np.isfinite(val), val, -np.inf)
     return out
 
@@ -648,7 +657,7 @@ class FamilyConditional(NamedTuple):
     bhat, s0, explained : numpy.ndarray
         Centred least-squares coefficients, :math:`S_0` and :math:`R`.
     log_w_g, g_nodes : numpy.ndarray
-        Normalised log posterior weights of the ``g`` nodes, ``(K, G)``, and the nodes.
+        Normalised log posterior weights of the ``g`` nodes and the nodes, ``(K, G)``.
     rho : numpy.ndarray
         AR(1) coefficient per point (zeros for white noise).
     """
@@ -676,8 +685,8 @@ def family_conditional(model: TapModel, phi: ArrayLike, data: TapData) -> Family
     ne = _normal_equations(model, x, data)
     c = _centre(ne)
     integrand, g = _g_integrand(c.s0, c.explained, model.n_linear, data.n)
-    log_w = integrand - logsumexp(integrand, axis=1, keepdims=True)
-    shrink = np.exp(log_w) @ (g / (1.0 + g))
+    log_w = integrand - _logsumexp_rows(integrand)[:, None]
+    shrink = np.sum(np.exp(log_w) * (g / (1.0 + g)), axis=1)
     b = shrink[:, None] * c.bhat
     offset = (ne.rhs[:, -1] - np.sum(c.ax * b, axis=1)) / c.a11
     s = c.s0 - shrink * c.explained
@@ -708,7 +717,7 @@ def draw_linear(
     p = cond.chol.shape[1]
     cdf = np.cumsum(np.exp(cond.log_w_g), axis=1)
     idx = np.minimum(np.sum(cdf < gen.random(k)[:, None] * cdf[:, -1:], axis=1), cdf.shape[1] - 1)
-    g = cond.g_nodes[idx]
+    g = cond.g_nodes[np.arange(k), idx]
     frac = g / (1.0 + g)
     s = cond.s0 - frac * cond.explained
     sigma2 = s / gen.chisquare(cond.dof, size=k)

@@ -127,21 +127,20 @@ class TapChecks(NamedTuple):
         }
 
 
-def ljung_box(z: NDArray, lags: int, n_fitted: int = 0) -> tuple[float, float]:
+def ljung_box(z: NDArray, lags: int, n_fitted: int = 0) -> tuple[NDArray, NDArray]:
     """Ljung-Box statistic of ``z`` on lags ``1..lags`` and its chi-square p-value.
 
-    Works on the last axis (``z`` may hold many series); ``n_fitted`` parameters of the
-    noise model reduce the degrees of freedom.
+    Works on the last axis (``z`` may hold many series; autocorrelations by FFT); ``n_fitted``
+    parameters of the noise model reduce the degrees of freedom.
     """
     x = np.asarray(z, dtype=float)
     x = x - x.mean(axis=-1, keepdims=True)
     n = x.shape[-1]
-    den = np.sum(x * x, axis=-1)
-    q = np.zeros(x.shape[:-1])
-    for lag in range(1, lags + 1):
-        r = np.sum(x[..., :-lag] * x[..., lag:], axis=-1) / den
-        q = q + r * r / (n - lag)
-    q = n * (n + 2) * q
+    n_fft = 1 << math.ceil(math.log2(n + lags + 1))
+    spec = np.fft.rfft(x, n_fft, axis=-1)
+    acov = np.fft.irfft(spec.real**2 + spec.imag**2, n_fft, axis=-1)[..., : lags + 1]
+    r = acov[..., 1:] / acov[..., :1]
+    q = n * (n + 2) * np.sum(r * r / (n - np.arange(1, lags + 1)), axis=-1)
     return q, chi2.sf(q, max(lags - n_fitted, 1))
 
 

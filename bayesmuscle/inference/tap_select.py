@@ -74,6 +74,9 @@ MAX_ROUNDS = 4
 #: variance) a term must exceed to be fitted, and the lag-1 autocorrelation (times
 #: sqrt N) for the AR(1) noise model.
 SCREEN = {"mode3": 12.0, "relaxation": 8.0, "creep": 8.0, "rho_z": 3.0}
+#: A second periodogram peak is tried as mode 1 if its power is at least this
+#: fraction of the highest one's.
+SECOND_PEAK = 0.1
 #: Newton iterations per fit, and the convergence tolerance on the predicted gain [nats].
 MAX_NEWTON = 15
 GAIN_TOL = 1e-4
@@ -91,7 +94,7 @@ _FIRST_STEP = {
 
 
 class ModelFit(NamedTuple):
-    r"""The Laplace approximation of one model's posterior of :math:`\\phi`.
+    r"""The Laplace approximation of one model's posterior of :math:`\phi`.
 
     Attributes
     ----------
@@ -101,7 +104,7 @@ class ModelFit(NamedTuple):
     cov : numpy.ndarray
         Laplace covariance, shape ``(dim, dim)``.
     log_post : float
-        :math:`\\ln p(y\\mid\\hat\\phi) + \\ln p(\\hat\\phi)` (normalised prior).
+        :math:`\ln p(y\mid\hat\phi) + \ln p(\hat\phi)` (normalised prior).
     log_evidence : float
         Laplace evidence (module docstring).
     n_evals : int
@@ -120,7 +123,7 @@ class ModelFit(NamedTuple):
 
     @property
     def sd(self) -> NDArray[np.float64]:
-        r"""Laplace standard deviations of :math:`\\phi`."""
+        r"""Laplace standard deviations of :math:`\phi`."""
         return np.sqrt(np.diag(self.cov))
 
 
@@ -300,6 +303,7 @@ def _periodogram_peaks(y: NDArray, dt_s: float, band_hz: tuple[float, float], k:
     if peaks.size == 0:
         peaks = np.array([int(np.argmax(s))])
     peaks = peaks[np.argsort(s[peaks])[::-1][:k]]
+    peaks = peaks[s[peaks] >= SECOND_PEAK * s[peaks[0]]]
     out = []
     df = freqs[1]
     for p in peaks:

@@ -12,6 +12,11 @@ from bayesmuscle.recording import write_tap_csv
 from bayesmuscle.simulate import simulate_tap
 
 TOP_KEYS = {"file", "device", "beta", "n", "f_hz", "diagnostics"}
+#: Keys added by the tap model family; today's keys stay.
+NEW_KEYS = {"tap_model", "qc", "residual_checks", "posterior_method", "extra", "models_tried"}
+QC_KEYS = {"flags", "reasons"}
+CHECK_KEYS = {"ljung_box_q", "ljung_box_p", "ljung_box_lags", "ppp", "max_abs_z", "snr_db",
+              "n_positive_peaks"}  # fmt: skip
 DEVICE_KEYS = {"F_hz", "D", "S_n_per_m", "R_ms", "C"}
 SUMMARY_KEYS = {"mean", "sd", "hdi95"}
 DIAGNOSTIC_KEYS = {"ess_bulk_min", "rhat_max", "converged"}
@@ -46,7 +51,11 @@ def test_json_contract_and_bad_file_among_good_ones(files, capsys):
     assert set(out[1]) == {"file", "error"}
     assert "acceleration_m_s2" in out[1]["error"]  # names the misspelt column
     for entry, truth in ((out[0], t0), (out[2], t1)):
-        assert set(entry) == TOP_KEYS
+        assert set(entry) == TOP_KEYS | NEW_KEYS
+        assert set(entry["qc"]) == QC_KEYS and entry["qc"]["flags"] == []
+        assert set(entry["residual_checks"]) == CHECK_KEYS
+        assert 0.0 <= entry["residual_checks"]["ppp"] <= 1.0
+        assert entry["tap_model"].startswith("modes=")
         assert set(entry["device"]) == DEVICE_KEYS
         assert set(entry["diagnostics"]) == DIAGNOSTIC_KEYS
         assert isinstance(entry["diagnostics"]["converged"], bool)

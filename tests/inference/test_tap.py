@@ -279,7 +279,7 @@ def test_tiny_run_is_flagged_not_converged():
     tiny = dataclasses.replace(QUIET, n_walkers=4, n_ensembles=2, n_warmup=0, n_steps=10,
                                max_steps=10)  # fmt: skip
     with pytest.warns(ConvergenceWarning, match="did not converge"):
-        res = analyze_tap(_tap(seed=4), config=tiny, pointwise=False, rng=1)
+        res = analyze_tap(_tap(seed=4), config=tiny, pointwise=False, rng=1, method="emcee")
     assert not res.converged
     assert res.diagnostics.reasons
     assert res.to_dict()["diagnostics"]["converged"] is False

@@ -8,20 +8,24 @@ tap model (:mod:`~bayesmuscle.inference.tap_select`) at its posterior mode:
     model's non-oscillating part (offset, creep, relaxation), at least
     :data:`PEAK_Z` marginal noise sd high and half a period of mode 1 apart.
 ``probe_jump_off``
-    The probe leaves the skin mid-oscillation, so the oscillation stops: the window is
-    split at every quarter period (from one period in to 1.5 periods before the end);
-    the oscillating part of the model :math:`\mu_{osc}` is scaled to the data on each
-    side, :math:`\gamma = \langle y - \mu_{base}, \mu_{osc}\rangle /
-    \langle \mu_{osc}, \mu_{osc}\rangle`; the tap is flagged where the tail keeps less
-    than :data:`JUMP_TAIL_MAX` of the oscillation the head shows, the difference
-    being more than :data:`JUMP_Z` of its standard error (AR(1)-corrected). A signal
-    that ends in a flat run (constant samples for 2 ms or more) is flagged too.
+    The probe leaves the skin mid-oscillation, so the oscillation stops. Screen: with
+    the fitted model's nonlinear parameters held, the window is split at every quarter
+    period ``c`` (from one period in); the model's linear part is refitted to the
+    samples before ``c`` (prefix sums of its normal equations) and a constant to the
+    rest; the split that most lowers the residual sum of squares, by a log-likelihood
+    ratio :math:`\tfrac N2 \ln(R_{full}/R_c)` over :data:`JUMP_LLR`, is a candidate.
+    Confirmation: the tap's model is refitted to the window before the split, and its
+    oscillation extrapolated into the rest must be clearly visible (energy over
+    :data:`JUMP_VISIBLE` noise variances, AR(1)-corrected) and not followed by the data
+    (at most :data:`JUMP_TAIL_MAX` of it, by least squares), both a quarter period (the
+    screen's resolution) away from the split. A signal that ends in a
+    flat run (constant samples for 2 ms or more) is flagged too.
 ``excessive_noise``
-    A spike burst: prewhitened residuals (innovations) beyond :data:`SPIKE_Z` robust
-    standard deviations (1.4826 MAD; a Gaussian sample of 10^4 exceeds 6 sd with
-    probability 2e-5); or an oscillation less than :data:`MIN_SNR_DB` above the
-    noise (the window's mean square of :math:`\mu_{osc}` against the noise's marginal
-    variance).
+    A spike burst: two or more prewhitened residuals (innovations) beyond
+    :data:`SPIKE_Z` robust standard deviations (1.4826 MAD; a Gaussian sample of 10^4
+    exceeds 6 sd with probability 2e-5), or one beyond twice that; or an oscillation
+    less than :data:`MIN_SNR_DB` above the noise (the window's mean square of
+    :math:`\mu_{osc}` against the noise's marginal variance).
 
 A flagged tap is kept, never silently dropped: its estimate is computed as for any
 other tap and carries the flags and reasons; the muscle-level models decide its use.
@@ -49,8 +53,9 @@ from .tap_family import TapModel, family_conditional, family_mean_signal, innova
 from .tap_select import ModelFit
 
 __all__ = [
+    "JUMP_LLR",
     "JUMP_TAIL_MAX",
-    "JUMP_Z",
+    "JUMP_VISIBLE",
     "LB_LAGS",
     "MIN_SNR_DB",
     "PEAK_Z",
@@ -70,10 +75,12 @@ PEAK_Z = 4.0
 SPIKE_Z = 6.0
 #: Lowest acceptable oscillation-to-noise ratio of the window [dB].
 MIN_SNR_DB = 6.0
-#: Jump-off: the tail keeps at most this fraction of the head's oscillation ...
+#: Jump-off screen: log-likelihood ratio of a split into "model, then constant".
+JUMP_LLR = 15.0
+#: Jump-off confirmation: the extrapolated oscillation's energy in noise variances ...
+JUMP_VISIBLE = 50.0
+#: ... of which the data after the split follow at most this fraction.
 JUMP_TAIL_MAX = 0.5
-#: ... and the drop exceeds this many standard errors.
-JUMP_Z = 8.0
 #: Lags of the Ljung-Box statistic.
 LB_LAGS = 20
 #: Shortest flat run at the end of a signal flagged as a jump-off [s].
@@ -163,30 +170,80 @@ def _count_peaks(x: NDArray, sd: float, f1_hz: float, dt_s: float) -> int:
     return int(peaks.size)
 
 
-def _jump_off(x: NDArray, mu_osc: NDArray, sd_scale: float, f1_hz: float, data: TapData):
-    """The strongest loss of oscillation at a split point: ``(z, t_s, gamma_tail)`` or None."""
-    n = x.size
-    period = 1.0 / (f1_hz * data.dt_s)
-    step = max(1, int(period / 4))
-    starts = np.arange(int(period), int(n - 1.5 * period), step)
-    if starts.size == 0:
+def jump_profile(
+    model: TapModel, phi: NDArray, data: TapData, first: int, step: int
+) -> tuple[float, int]:
+    r"""Best split of the window into "model, then a constant" at the model's ``phi``.
+
+    Returns ``(llr, c)``: :math:`\tfrac N2\ln(R_{full}/R_c)` (white-noise metric; a
+    screen, not a test) and the split index; ``(0, -1)`` if the window is too short.
+    """
+    y = data.acceleration_m_s2
+    n = y.size
+    cand = np.arange(first, n - 2 * step, step)
+    if cand.size == 0:
+        return 0.0, -1
+    m = model.n_linear + 1
+    eye = np.eye(m)
+    x = family_mean_signal(model, np.repeat(phi[None], m, axis=0), eye, data).T  # (N, m)
+    scale = np.sqrt(np.sum(x * x, axis=0))
+    x = x / scale
+    gram = np.cumsum(x[:, :, None] * x[:, None, :], axis=0)
+    rhs = np.cumsum(x * y[:, None], axis=0)
+    yy = np.cumsum(y * y)
+    ys = np.cumsum(y)
+    g_c = gram[cand - 1] + 1e-12 * eye
+    h_c = rhs[cand - 1]
+    try:
+        sol = np.linalg.solve(g_c, h_c[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        return 0.0, -1
+    rss_head = yy[cand - 1] - np.sum(h_c * sol, axis=1)
+    n_tail = n - cand
+    s_tail = ys[-1] - ys[cand - 1]
+    rss_tail = (yy[-1] - yy[cand - 1]) - s_tail * s_tail / n_tail
+    full = np.linalg.lstsq(x, y, rcond=None)[0]
+    rss_full = float(np.sum((y - x @ full) ** 2))
+    total = np.maximum(rss_head + rss_tail, 1e-300)
+    k = int(np.argmin(total))
+    return float(0.5 * n * math.log(rss_full / total[k])), int(cand[k])
+
+
+def _jump_confirmed(
+    fit: ModelFit, data: TapData, split: int, tail_start: int
+) -> tuple[float, float] | None:
+    """Refit before ``split``; ``(visibility, followed fraction)`` of its extrapolation.
+
+    Both are measured from ``tail_start`` on.
+    """
+    from .tap_family import FamilyPrior
+    from .tap_select import fit_model
+
+    y = data.acceleration_m_s2
+    head = TapData.from_arrays(y[:split], data.dt_s, data.t_start_s, data.source)
+    prior = FamilyPrior()
+    box = prior.bounds(fit.model, data.dt_s)
+    start = np.clip(fit.phi, box[0], box[1])
+    try:
+        hfit = fit_model(fit.model, head, prior, start, 0.5 * fit.sd)
+    except (ValueError, np.linalg.LinAlgError):
         return None
-    cx = np.concatenate([[0.0], np.cumsum(x * mu_osc)])
-    ce = np.concatenate([[0.0], np.cumsum(mu_osc * mu_osc)])
-    e_head, e_tail = ce[starts], ce[-1] - ce[starts]
-    ok = (e_head > 0) & (e_tail > 0)
-    if not ok.any():
+    cond = family_conditional(fit.model, hfit.phi[None], head)
+    if not np.all(np.isfinite(cond.coef)):
         return None
-    starts, e_head, e_tail = starts[ok], e_head[ok], e_tail[ok]
-    g_head = cx[starts] / e_head
-    g_tail = (cx[-1] - cx[starts]) / e_tail
-    se = sd_scale * np.sqrt(1.0 / e_head + 1.0 / e_tail)
-    z = (g_head - g_tail) / se
-    hit = (g_tail < JUMP_TAIL_MAX * g_head) & (z > JUMP_Z)
-    if not hit.any():
+    mu_osc, _ = split_mean(fit.model, hfit.phi[None], cond.coef, data)
+    if tail_start >= y.size - 2:
         return None
-    k = int(np.argmax(np.where(hit, z, -np.inf)))
-    return float(z[k]), float(data.t_start_s + starts[k] * data.dt_s), float(g_tail[k] / g_head[k])
+    tail = mu_osc[0, tail_start:]
+    tail = tail - tail.mean()
+    rho = max(float(cond.rho[0]), 0.0)
+    # marginal variance, times the AR(1) spectrum's excess at low frequencies
+    var = float(cond.scale_s[0]) / cond.dof / (1.0 - rho) ** 2
+    energy = float(tail @ tail)
+    if energy <= 0 or var <= 0:
+        return None
+    yt = y[tail_start:] - y[tail_start:].mean()
+    return energy / var, float(yt @ tail) / energy
 
 
 def _flat_tail(y: NDArray, dt_s: float) -> int:
@@ -222,25 +279,35 @@ def quality_checks(data: TapData, fit: ModelFit) -> TapChecks:
     flags: list[str] = []
     reasons: list[str] = []
 
+    # robust noise scale (spikes and misfit do not raise the peak threshold)
+    mad = float(np.median(np.abs(e - np.median(e))))
+    sd_robust = 1.4826 * mad / math.sqrt(1.0 - rho * rho)
     x = y - base
-    n_peaks = _count_peaks(x, sd_marg, f1, data.dt_s)
+    n_peaks = _count_peaks(x, min(sd_marg, sd_robust), f1, data.dt_s)
     if n_peaks < 2:
         flags.append("insufficient_oscillation")
         reasons.append(
             f"only {n_peaks} positive peak(s) of at least {PEAK_Z:g} noise sd after the tap "
             "(the device needs two)"
         )
-    # the oscillation's standard error scale under AR(1) noise at low frequency
-    sd_scale = sd_marg * math.sqrt((1 + max(rho, 0.0)) / (1 - max(rho, 0.0)))
-    jump = _jump_off(x, mu_osc, sd_scale, f1, data)
+    period = 1.0 / (f1 * data.dt_s)
+    llr, split = jump_profile(model, fit.phi, data, max(int(period), 8), max(int(period / 4), 1))
+    jump = None
+    if llr > JUMP_LLR:
+        # refit before the split and compare after it, a quarter period (the screen's
+        # resolution) away on either side
+        quarter = max(int(period / 4), 1)
+        conf = _jump_confirmed(fit, data, max(split - quarter, int(period)), split + quarter)
+        if conf is not None and conf[0] > JUMP_VISIBLE and conf[1] < JUMP_TAIL_MAX:
+            jump = conf
     flat = _flat_tail(y, data.dt_s)
     if jump is not None:
-        z, t_s, frac = jump
+        t_s = data.t_start_s + split * data.dt_s
         flags.append("probe_jump_off")
         reasons.append(
-            f"the oscillation stops at about t = {t_s * 1e3:.0f} ms (the rest keeps "
-            f"{max(frac, 0.0) * 100:.0f} % of it, {z:.0f} standard errors below): the probe "
-            "left the skin"
+            f"the oscillation stops at about t = {t_s * 1e3:.0f} ms: the data after it follow "
+            f"{max(jump[1], 0.0) * 100:.0f} % of the oscillation the tap's start predicts "
+            "there: the probe left the skin"
         )
     elif flat * data.dt_s >= FLAT_RUN_S and flat >= 4:
         flags.append("probe_jump_off")
@@ -248,10 +315,15 @@ def quality_checks(data: TapData, fit: ModelFit) -> TapChecks:
             f"the signal is constant for its last {flat * data.dt_s * 1e3:.1f} ms: "
             "the recording ends abruptly"
         )
+    if jump is not None:  # the step at the jump is not a spike
+        e = e.copy()
+        e[max(split - 3, 0) : split + 4] = 0.0
     mad = float(np.median(np.abs(e - np.median(e))))
     z_rob = np.abs(e - np.median(e)) / max(1.4826 * mad, 1e-300)
     max_z = float(z_rob.max())
     spikes = np.flatnonzero(z_rob > SPIKE_Z)
+    if spikes.size < 2 and max_z <= 2 * SPIKE_Z:  # one moderate outlier is not a burst
+        spikes = spikes[:0]
     snr_db = 10.0 * math.log10(max(float(np.mean(mu_osc * mu_osc)), 1e-300) / sd_marg**2)
     noisy = []
     if spikes.size:

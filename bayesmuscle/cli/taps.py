@@ -1,24 +1,38 @@
 """``bayesmuscle taps``: device-style parameters and the posterior of each tap CSV.
 
 For every file: read it (:func:`~bayesmuscle.recording.read_tap_csv`), compute the
-device-style F, D, S, R, C (:func:`~bayesmuscle.device.device_parameters`) and
-sample the posterior of the decrement and frequency
-(:func:`~bayesmuscle.inference.tap.analyze_tap`). Files are analysed in order; a
-file that cannot be analysed gets an entry with an ``"error"`` message, the others
-are still analysed, and the exit status is 1 if any file failed.
+device-style F, D, S, R, C (:func:`~bayesmuscle.device.device_parameters`), choose the
+tap's model (third mode, relaxation, creep, white or AR(1) noise) and draw the posterior
+of the decrement and frequency (:func:`~bayesmuscle.inference.tap.analyze_tap`), with
+QC flags and residual checks. Files are analysed in order; a file that cannot be
+analysed gets an entry with an ``"error"`` message, the others are still analysed, and
+the exit status is 1 if any file failed.
 
 With ``--json``, stdout is one JSON array, one object per file, in order::
 
     {"file": "...",
      "device": {"F_hz": .., "D": .., "S_n_per_m": ..|null, "R_ms": .., "C": ..},
      "beta": SUMMARY, "n": SUMMARY, "f_hz": SUMMARY,
-     "diagnostics": {"ess_bulk_min": .., "rhat_max": .., "converged": true|false}}
+     "diagnostics": {"ess_bulk_min": .., "rhat_max": .., "converged": true|false},
+     "tap_model": "modes=1,relaxation=no,creep=no,noise=white",
+     "qc": {"flags": [..], "reasons": [..]},
+     "residual_checks": {"ljung_box_q": .., "ljung_box_p": .., "ljung_box_lags": 20,
+                         "ppp": .., "max_abs_z": .., "snr_db": .., "n_positive_peaks": ..},
+     "posterior_method": {"method": "psis"|"emcee", "khat": ..|null},
+     "extra": {"rho_noise": SUMMARY, "f3_hz": SUMMARY, ...},
+     "models_tried": [{"tap_model": "...", "log_evidence": ..}, ..]}
 
 SUMMARY is ``{"mean": .., "sd": .., "hdi95": [low, high]}``; a failed file gives
 ``{"file": "...", "error": "..."}``. Device values that could not be computed are
-``null``. File ``i`` (0-based) is analysed with the ``i``-th child generator of
-``--seed`` (:func:`bayesmuscle._random.spawn`), so its numbers do not depend on the
-other files.
+``null``. ``qc.flags`` are the device's categories (``insufficient_oscillation``,
+``probe_jump_off``, ``excessive_noise``), each with a reason; a flagged tap is still
+analysed and reported. ``ppp`` is the posterior predictive p-value of the Ljung-Box
+statistic of the residuals. ``extra`` holds the posterior summaries of the chosen
+model's further terms (noise correlation, third mode, relaxation, creep). File ``i``
+(0-based) is analysed with the ``i``-th child generator of ``--seed``
+(:func:`bayesmuscle._random.spawn`), so its numbers do not depend on the other files.
+``--plot OUT.png`` draws one row per analysed file: the data in its 95 % posterior
+predictive band, the residuals, and the residual autocorrelation.
 """
 
 from __future__ import annotations
@@ -41,6 +55,7 @@ from ._common import (
     example,
     format_table,
     print_json,
+    save_figure,
     summary_text,
 )
 
@@ -74,16 +89,23 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--probe-mass-kg", type=float, default=DEFAULT_PROBE_MASS_KG, metavar="KG",
         help=f"probe mass for the stiffness S [kg] (default {DEFAULT_PROBE_MASS_KG})",
     )  # fmt: skip
+    p.add_argument(
+        "--plot", metavar="OUT.png",
+        help="draw each tap: data with the 95 %% predictive band, residuals, residual ACF",
+    )  # fmt: skip
     add_seed(p)
     add_json(p)
     add_progress(p)
     p.set_defaults(func=run)
 
 
-def _analyse(path: str, args: argparse.Namespace, rng, config: SamplerConfig) -> dict[str, Any]:
+def _analyse(path: str, args: argparse.Namespace, rng, config: SamplerConfig):
     rec = read_tap_csv(path, tap_duration_s=args.tap_ms / 1e3)
-    res = analyze_tap(rec, config=config, m_probe_kg=args.probe_mass_kg, pointwise=False, rng=rng)
-    return {"file": path, **res.to_dict()}
+    res = analyze_tap(
+        rec, config=config, m_probe_kg=args.probe_mass_kg, pointwise=False,
+        predictive=bool(args.plot), rng=rng,
+    )  # fmt: skip
+    return {"file": path, **res.to_dict()}, res
 
 
 def run(args: argparse.Namespace) -> int:
@@ -95,14 +117,22 @@ def run(args: argparse.Namespace) -> int:
     config = dataclasses.replace(TAP_SAMPLER_CONFIG, progress=args.progress)
     rngs = spawn(args.seed, len(args.files))
     entries: list[dict[str, Any]] = []
+    results = []
     for path, rng in zip(args.files, rngs, strict=True):
         try:
-            entries.append(_analyse(path, args, rng, config))
+            entry, res = _analyse(path, args, rng, config)
+            entries.append(entry)
+            results.append((path, res))
         except InputError as exc:
             entries.append({"file": path, "error": str(exc)})
         except Exception as exc:  # one bad file must not stop the others
             entries.append({"file": path, "error": f"{type(exc).__name__}: {exc}"})
     failed = [e for e in entries if "error" in e]
+    if args.plot and results:
+        from ..inference.tap_plot import plot_taps
+
+        fig = plot_taps([r for _, r in results], labels=[p for p, _ in results])
+        save_figure(fig, args.plot)
     if args.json:
         print_json(entries)
     else:
@@ -116,7 +146,7 @@ def _table(entries: list[dict[str, Any]]) -> str:
     rows = []
     for e in entries:
         if "error" in e:
-            rows.append([e["file"], "error", "", "", "", "", "", ""])
+            rows.append([e["file"], "error", "", "", "", "", "", "", "", ""])
             continue
         d = e["device"]
         rows.append(
@@ -129,8 +159,28 @@ def _table(entries: list[dict[str, Any]]) -> str:
                 summary_text(e["n"]),
                 summary_text(e["f_hz"]),
                 "yes" if e["diagnostics"]["converged"] else "NO",
+                _short_model(e.get("tap_model", "")),
+                ",".join(e.get("qc", {}).get("flags", [])) or "-",
             ]
         )
-    header = ["file", "F [Hz]", "D", "S [N/m]", "beta", "n", "f [Hz]", "converged"]
-    note = "beta, n, f: posterior mean ± sd [95 % HDI]; F, D, S: device-style values"
+    header = ["file", "F [Hz]", "D", "S [N/m]", "beta", "n", "f [Hz]", "converged", "model", "QC"]
+    note = (
+        "beta, n, f: posterior mean ± sd [95 % HDI]; F, D, S: device-style values;\n"
+        "model: modes (1 or 1+3), R relaxation, C creep, AR1 coloured noise; QC: device flags"
+    )
     return format_table(rows, header) + "\n" + note
+
+
+def _short_model(descriptor: str) -> str:
+    """``modes=1+3,decay3=own,relaxation=yes,creep=no,noise=ar1`` -> ``1+3 R AR1``."""
+    if not descriptor:
+        return ""
+    items = dict(part.split("=", 1) for part in descriptor.split(",") if "=" in part)
+    out = [items.get("modes", "1")]
+    if items.get("relaxation") == "yes":
+        out.append("R")
+    if items.get("creep") == "yes":
+        out.append("C")
+    if items.get("noise") == "ar1":
+        out.append("AR1")
+    return " ".join(out)

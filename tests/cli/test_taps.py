@@ -103,3 +103,27 @@ def test_help_has_example(capsys):
         main(["taps", "--help"])
     out = capsys.readouterr().out
     assert "example" in out and "bayesmuscle taps" in out and "posterior" in out
+
+
+def test_plot_writes_a_figure_and_table_shows_model(files, capsys, tmp_path):
+    (f0, _), (f1, _) = files[0]
+    out = tmp_path / "taps.png"
+    status = main(["taps", f0, f1, "--plot", str(out), "--seed", "2"])
+    captured = capsys.readouterr()
+    assert status == 0
+    assert out.is_file() and out.stat().st_size > 10_000
+    assert "model" in captured.out and "QC" in captured.out
+
+
+def test_spoiled_tap_is_flagged_in_the_json(tmp_path, capsys):
+    from bayesmuscle.deviations import Spoil
+
+    rec = simulate_tap(
+        ModeParameters.from_decrement(0.9, 18.0), snr_db=30.0, rng=3,
+        spoil=Spoil("spike_burst", time_s=0.08, amplitude_fraction=0.6),
+    )  # fmt: skip
+    path = str(write_tap_csv(rec, tmp_path / "spiky.csv"))
+    status, out, _ = _run_json(["taps", path, "--json"], capsys)
+    assert status == 0
+    assert "excessive_noise" in out[0]["qc"]["flags"]
+    assert len(out[0]["qc"]["reasons"]) == len(out[0]["qc"]["flags"])

@@ -8,7 +8,11 @@ limit, at the cost of one vectorised evaluation of the log posterior per draw.
 Proposal
     A multivariate Student-t with :data:`PROPOSAL_DOF` degrees of freedom centred on
     the mode, scale :math:`(\text{PROPOSAL_INFLATION})^2\,\Sigma`: heavier tails than
-    any near-Gaussian target, so the weights stay bounded in the tails.
+    any near-Gaussian target, so the weights stay bounded in the tails. Where
+    :math:`\hat k` is too high (a skewed or heavier-tailed coordinate), one adaptation:
+    a new proposal from the smoothed weights' mean and covariance, inflated by
+    :data:`ADAPT_INFLATION` and with :data:`ADAPT_DOF` degrees of freedom, replaces the
+    first (:func:`adaptive_importance`).
 
 Pareto smoothing and its diagnostic (Vehtari, Simpson, Gelman, Yao and Gabry 2024,
 *JMLR* 25(72))
@@ -43,6 +47,7 @@ __all__ = [
     "PROPOSAL_DOF",
     "PROPOSAL_INFLATION",
     "ImportanceDraws",
+    "adaptive_importance",
     "khat_threshold",
     "laplace_importance",
     "systematic_resample",
@@ -52,6 +57,9 @@ __all__ = [
 PROPOSAL_DOF = 10.0
 #: Scale of the proposal relative to the Laplace standard deviations.
 PROPOSAL_INFLATION = 1.15
+#: Degrees of freedom and inflation of the adapted proposal.
+ADAPT_DOF = 5.0
+ADAPT_INFLATION = 1.3
 
 
 class ImportanceDraws(NamedTuple):
@@ -100,11 +108,10 @@ def khat_threshold(n_draws: int) -> float:
 
 
 def _student_t(
-    mean: NDArray, chol: NDArray, n: int, gen: np.random.Generator
+    mean: NDArray, chol: NDArray, n: int, gen: np.random.Generator, nu: float = PROPOSAL_DOF
 ) -> tuple[NDArray, NDArray]:
     """Draws of the multivariate t proposal and their log density."""
     d = mean.size
-    nu = PROPOSAL_DOF
     z = gen.standard_normal((n, d))
     u = gen.chisquare(nu, n) / nu
     x = mean + (z @ chol.T) / np.sqrt(u)[:, None]
@@ -124,6 +131,9 @@ def laplace_importance(
     cov: ArrayLike,
     n_draws: int = 2000,
     rng: RNGLike = None,
+    *,
+    dof: float = PROPOSAL_DOF,
+    inflation: float = PROPOSAL_INFLATION,
 ) -> ImportanceDraws:
     """Importance draws of a posterior from its Laplace approximation (module docstring).
 
@@ -137,6 +147,8 @@ def laplace_importance(
     n_draws : int, default 2000
         Proposal draws ``S``.
     rng : numpy.random.Generator, int or None
+    dof, inflation : float
+        Degrees of freedom and scale of the Student-t proposal.
 
     Returns
     -------
@@ -144,9 +156,9 @@ def laplace_importance(
     """
     gen = as_generator(rng)
     mean = np.asarray(mode, dtype=float).ravel()
-    c = np.asarray(cov, dtype=float) * PROPOSAL_INFLATION**2
+    c = np.asarray(cov, dtype=float) * inflation**2
     chol = np.linalg.cholesky(0.5 * (c + c.T))
-    x, log_q = _student_t(mean, chol, int(n_draws), gen)
+    x, log_q = _student_t(mean, chol, int(n_draws), gen, dof)
     log_p = np.asarray(log_prob(x), dtype=float)
     raw = np.where(np.isfinite(log_p), log_p - log_q, -np.inf)
     finite = np.isfinite(raw)
@@ -159,6 +171,28 @@ def laplace_importance(
     w = np.exp(lw)
     ess = float(w.sum() ** 2 / np.sum(w * w))
     return ImportanceDraws(x, lw, log_p, float(khat), ess, khat_threshold(x.shape[0]))
+
+
+def adaptive_importance(
+    log_prob: Callable[[NDArray], NDArray],
+    mode: ArrayLike,
+    cov: ArrayLike,
+    n_draws: int = 2000,
+    rng: RNGLike = None,
+) -> ImportanceDraws:
+    """:func:`laplace_importance`, adapted once where k-hat is too high (module docstring)."""
+    gen = as_generator(rng)
+    first = laplace_importance(log_prob, mode, cov, n_draws, gen)
+    if first.reliable or not np.isfinite(first.khat) or first.ess < 10:
+        return first
+    mean, c = first.moments()
+    try:
+        second = laplace_importance(
+            log_prob, mean, c, n_draws, gen, dof=ADAPT_DOF, inflation=ADAPT_INFLATION
+        )
+    except np.linalg.LinAlgError:
+        return first
+    return second if second.khat < first.khat else first
 
 
 def systematic_resample(log_weights: ArrayLike, n: int, rng: RNGLike = None) -> NDArray[np.intp]:

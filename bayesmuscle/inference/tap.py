@@ -1,4 +1,4 @@
-r"""The posterior of one tap: a damped sinusoid with its linear parameters integrated out.
+r"""The posterior of one tap: damped modes with their linear parameters integrated out.
 
 Window
     The free oscillation starts where the tap force ends: the samples from
@@ -83,26 +83,37 @@ Priors on :math:`(\beta, f)` (:class:`TapPrior`)
     (the log-uniform prior is flat there); with :math:`\beta = 2\pi\alpha/\omega =
     \alpha/f`, :math:`\alpha = \beta f` and :math:`\omega = 2\pi f`.
 
-Sampling
-    The mode is found from the device-style ``(D, F)`` and a coarse grid
-    (:func:`tap_laplace`); its Laplace approximation (inverse Fisher information,
-    :func:`~bayesmuscle.bounds.crb_damped_sinusoid`) starts the walkers and drives
-    independence Metropolis-Hastings proposals (multivariate Student-t, mixed with
-    stretch moves: ``moves="independence"`` of
-    :class:`~bayesmuscle.inference.sampling.SamplerConfig`). The posterior of one
-    tap is nearly Gaussian in :math:`\theta`, so the integrated autocorrelation time
-    is about 2.5 steps and :data:`TAP_SAMPLER_CONFIG` (4 ensembles of 8 walkers, 20
-    warm-up and 150 kept steps, extended if needed) gives a bulk ESS of about 2000.
-    Convergence (R-hat across ensembles, bulk/tail ESS, IAT) is checked by
-    :func:`~bayesmuscle.inference.sampling.sample`; a run that fails is flagged
-    (``diagnostics.converged``) and warned about.
+The one-mode white-noise core and the model family
+    The functions above (:func:`tap_log_marginal`, :func:`tap_conditional`,
+    :func:`tap_mean_signal`, :func:`tap_laplace`) are the one-mode, white-noise model
+    with flat priors on the linear parameters. :func:`analyze_tap` goes further: it
+    chooses the tap's model from the tap model family
+    (:mod:`~bayesmuscle.inference.tap_family`: a third mode, the exact layer's
+    relaxation term, baseline creep, AR(1) noise; proper priors, the linear parts under
+    a hyper-g/n mixture of g-priors) by Laplace evidence
+    (:mod:`~bayesmuscle.inference.tap_select`), and runs the QC checks
+    (:mod:`~bayesmuscle.inference.tap_qc`). On one-mode white-noise taps the family's
+    posterior of :math:`(\beta, f)` agrees with the flat-prior one to a few tenths of
+    a percent of its standard deviation.
+
+Sampling (:mod:`~bayesmuscle.inference.tap_posterior`)
+    The chosen model's posterior of its nonlinear parameters is drawn from its Laplace
+    approximation corrected by Pareto-smoothed importance sampling (1500 proposals of a
+    multivariate Student-t, one adaptation where :math:`\hat k` is high,
+    :mod:`~bayesmuscle.inference.importance`), resampled to 4 x 250 draws; where
+    :math:`\hat k` or the weights' ESS fail, emcee runs instead
+    (:func:`~bayesmuscle.inference.sampling.sample` with independence proposals built
+    on the Laplace approximation and :data:`TAP_SAMPLER_CONFIG`). ``method`` of
+    :class:`TapResult` says which; its diagnostics are the weights' ESS and k-hat, or
+    emcee's ESS, R-hat and IAT.
 
 Derived per draw
     ``beta``, ``n`` (:func:`~bayesmuscle.model.n_from_beta`), ``f_hz``,
     ``omega_n_rad_s`` :math:`= \omega/\sqrt{1-n^2}`, ``alpha_per_s``,
     ``omega_d_rad_s``, and from the conditional draws ``b_cos_m_s2``,
     ``b_sin_m_s2``, ``offset_m_s2``, ``amplitude_m_s2``, ``phase_rad``,
-    ``sigma_m_s2``.
+    ``sigma_m_s2`` (the noise's marginal sd); the chosen model's further terms
+    (:data:`EXTRA_VARIABLES`).
 """
 
 from __future__ import annotations
@@ -177,7 +188,7 @@ TAP_SAMPLER_CONFIG = SamplerConfig(
     n_ensembles=4,
     n_warmup=20,
     n_steps=150,
-    max_steps=2400,
+    max_steps=600,
     n_keep=1024,
     min_ess=400.0,
     rhat_max=1.01,

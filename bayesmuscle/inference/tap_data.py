@@ -229,7 +229,7 @@ class TapData:
     @property
     def time_s(self) -> NDArray[np.float64]:
         """Model time ``t_k = k dt_s`` from the window's first sample [s]."""
-        return np.arange(self.n) * self.dt_s
+        return np.arange(self.n, dtype=float) * self.dt_s
 
 
 def block_powers(s: NDArray[np.complex128], data: TapData) -> tuple[NDArray, NDArray]:

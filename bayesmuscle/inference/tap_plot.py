@@ -21,7 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from .tap import TapResult
-from .tap_family import innovations
+from .tap_linear import innovations
 
 __all__ = ["plot_taps"]
 

@@ -39,17 +39,11 @@ from numpy.typing import NDArray
 from scipy.signal import lfilter
 
 from ..errors import ConvergenceWarning
-from .importance import laplace_importance, systematic_resample
+from .importance import adaptive_importance, systematic_resample
 from .sampling import Diagnostics, MCMCResult, SamplerConfig, sample
 from .tap_data import TapData
-from .tap_family import (
-    FamilyPrior,
-    TapModel,
-    draw_linear,
-    family_conditional,
-    family_mean_signal,
-    family_roots,
-)
+from .tap_family import FamilyPrior, TapModel, family_roots
+from .tap_linear import draw_linear, family_conditional, family_mean_signal
 from .tap_qc import LB_LAGS, ljung_box
 from .tap_select import ModelFit, log_posterior_function
 
@@ -126,7 +120,7 @@ def draw_phi(
     names = fit.model.names
     khat = math.nan
     if method in ("auto", "psis"):
-        imp = laplace_importance(log_prob, fit.phi, fit.cov, N_PROPOSAL, gen)
+        imp = adaptive_importance(log_prob, fit.phi, fit.cov, N_PROPOSAL, gen)
         khat = imp.khat
         usable = imp.reliable and imp.ess >= config.min_ess
         if usable or method == "psis":

@@ -49,7 +49,8 @@ from scipy.signal import find_peaks
 from scipy.stats import chi2
 
 from .tap_data import TapData
-from .tap_family import TapModel, family_conditional, family_mean_signal, innovations
+from .tap_family import TapModel
+from .tap_linear import family_conditional, family_mean_signal, innovations
 from .tap_select import ModelFit
 
 __all__ = [

@@ -48,14 +48,8 @@ from numpy.typing import NDArray
 from scipy.special import ndtr
 
 from .tap_data import TapData
-from .tap_family import (
-    FamilyPrior,
-    TapModel,
-    family_conditional,
-    family_log_marginal,
-    family_mean_signal,
-    innovations,
-)
+from .tap_family import FamilyPrior, TapModel
+from .tap_linear import family_conditional, family_log_marginal, family_mean_signal, innovations
 
 __all__ = [
     "MAX_ROUNDS",
@@ -226,6 +220,7 @@ def fit_model(
     floor = 1.0 / (width * width).max()
     fv = objective(x + stencil * h)
     n_evals += fv.size
+    stalled = False
     for _ in range(MAX_NEWTON):
         if not np.isfinite(fv[0]):
             break
@@ -250,9 +245,10 @@ def fit_model(
         gain = 0.5 * float(grad @ delta)
         h_new = np.clip(0.5 * sd, 1e-6 * width, 0.05 * width)
         steps_ok = np.all(((h_new < 2.5 * h) & (h_new > 0.4 * h)) | active)
-        if w.min() > 0 and gain < GAIN_TOL and steps_ok:
-            converged = True
+        if gain < GAIN_TOL and ((w.min() > 0 and steps_ok) or stalled):
+            converged = bool(w.min() > 0)
             break
+        stalled = gain < GAIN_TOL
         # a step of at most 4 posterior sd (or a quarter of the box) per coordinate
         lim = np.max(np.abs(delta) / np.minimum(4 * sd + 4 * h, 0.25 * width))
         if lim > 1:

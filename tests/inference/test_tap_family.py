@@ -9,15 +9,13 @@ import pytest
 from scipy.special import gammaln
 
 from bayesmuscle.inference.tap_data import TapData
-from bayesmuscle.inference.tap_family import (
+from bayesmuscle.inference.tap_family import FamilyPrior, TapModel, family_roots
+from bayesmuscle.inference.tap_linear import (
     HYPER_G_A,
-    FamilyPrior,
-    TapModel,
     draw_linear,
     family_conditional,
     family_log_marginal,
     family_mean_signal,
-    family_roots,
     g_prior_log_marginal,
     innovations,
 )

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from bayesmuscle.inference.tap_data import TapData
-from bayesmuscle.inference.tap_family import FamilyPrior, TapModel, family_log_marginal
+from bayesmuscle.inference.tap_family import FamilyPrior, TapModel
+from bayesmuscle.inference.tap_linear import family_log_marginal
 from bayesmuscle.inference.tap_select import fit_model, log_posterior_function, select_model
 from bayesmuscle.model import ModeParameters
 from bayesmuscle.simulate import simulate_tap

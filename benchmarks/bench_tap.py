@@ -35,7 +35,9 @@ Simulated single taps: 15 ms tap, 3200 Hz, 0.4 s (1280 samples), f 12-40 Hz, bet
    with probability 1/2, at least one). Coverage of the central 50/90/95 % intervals
    of beta and f_hz of mode 1 (truth: the effective oscillating root,
    ``TapTruth.effective_mode``) by the posterior (``analyze_tap``) and by the stage-1
-   Gaussian (``estimate_tap``, intervals in ln beta and ln f); the models chosen; the
+   Gaussian (``estimate_tap``, intervals in ln beta and ln f), both under the default
+   ``TapPrior()`` (the exact layer's effective root may lie outside the box the physical
+   mode was drawn from); the models chosen; the
    QC flag rate. Spoiled taps (``spike_burst``, ``probe_jump_off``): the rate at which
    they are flagged, and with which category.
 
@@ -385,9 +387,11 @@ def _deviated_tap(kind: str, beta: float, f_hz: float, gen: np.random.Generator)
 
 def _misspecified_one(task):
     seed, kind, prior_dict = task
-    prior = TapPrior.from_dict(prior_dict)
     gen = np.random.default_rng(seed)
-    beta, f_hz = prior.sample(rng=gen)
+    beta, f_hz = TapPrior.from_dict(prior_dict).sample(rng=gen)
+    # inference under the default prior: the effective mode of a deviating tap (the
+    # exact layer's root) may lie outside the box its physical mode was drawn from
+    prior = TapPrior()
     try:
         rec = _deviated_tap(kind, float(beta), float(f_hz), gen)
     except ValueError:  # the exact layer gave no oscillating root

@@ -4,48 +4,53 @@ For a :class:`~bayesmuscle.inference.tap_family.TapModel` at nonlinear parameter
 :math:`\phi`, the window is linear in the amplitudes of its geometric components
 (:func:`~bayesmuscle.inference.tap_family.family_roots`) and the offset.
 
-Linear parameters: a mixture of g-priors, integrated out
+Linear parameters: one mixture of g-priors per term, integrated out
     The offset :math:`c` has a flat prior (it is in every model, so its constant cancels
     in every Bayes factor) and :math:`\sigma` Jeffreys' :math:`1/\sigma` (likewise common).
-    The other ``p`` coefficients :math:`b` (the models differ in them) get Zellner's
-    g-prior with a hyper-g/n prior on ``g`` (Liang, Paulo, Molina, Clyde and Berger
-    2008, *JASA* 103:410):
+    The other ``p`` coefficients (the models differ in them) get one Zellner g-prior per
+    term ``j`` (mode 1, mode 3, relaxation, creep, in this order), each on the part of
+    the term's columns orthogonal to the terms before it, each ``g_j`` with the
+    hyper-g/n prior (Liang, Paulo, Molina, Clyde and Berger 2008, *JASA* 103:410; block
+    g-priors: Som, Hans and MacEachern 2016, *Biometrika* 103:993). In the whitened
+    coordinates :math:`w = L^T D b` of the centred normal equations
+    (:math:`\tilde X_c^T\tilde X_c = D L L^T D`):
 
-    .. math:: b \mid \sigma, g, \phi \sim \mathcal N\big(0,\; g\,\sigma^2
-              (\tilde X_c^T \tilde X_c)^{-1}\big), \qquad
-              p(g) = \frac{a-2}{2N}\Big(1 + \frac gN\Big)^{-a/2}, \quad a = 3,
+    .. math:: w_j \mid \sigma, g_j \sim \mathcal N(0,\; g_j\,\sigma^2 I_{p_j}), \qquad
+              p(g_j) = \frac{a-2}{2N}\Big(1 + \frac{g_j}N\Big)^{-a/2}, \quad a = 3.
 
-    :math:`\tilde X_c` the prewhitened columns centred against the prewhitened constant.
     Why this prior: it is proper, so evidences of models with different numbers of
     linear terms compare; scaled to the data and invariant to the units of ``y`` and to
-    each mode's phase convention (it sees only the span of the columns); and the
-    mixture over ``g`` adapts the prior's scale to the signal. A fixed ``g`` (say the
-    unit-information ``g = N``) would not do: at the signal-to-noise ratios of taps
-    (:math:`R^2 \to 1`) its shrinkage term :math:`R/(1+g)` rivals the residual sum of
-    squares and flattens the likelihood of :math:`\phi`, widening the 30 dB posterior
-    sd of :math:`\beta` by a third (Liang et al.'s information paradox); under the
-    mixture the posterior of :math:`\phi` is that of flat amplitude priors to within
-    0.2 % of its sd, while Bayes factors keep a finite, information-consistent Occam
-    penalty per coefficient. With :math:`\tilde y = P y` (:math:`P` the AR(1)
-    prewhitening matrix, :math:`P^T P = Q`, :math:`|P| = \sqrt{1-\rho^2}`; :math:`Q = I`,
-    white), :math:`S_0 = \tilde y_c^T \tilde y_c` and :math:`R = \tilde y_c^T \tilde X_c
-    (\tilde X_c^T\tilde X_c)^{-1}\tilde X_c^T \tilde y_c`, integrating :math:`c`, ``b`` and
-    :math:`\sigma` gives in closed form
+    each mode's phase convention; the mixture over ``g`` adapts each term's scale to
+    its own size. A single fixed ``g`` would not do: at the signal-to-noise ratios of
+    taps (:math:`R^2 \to 1`) the shrinkage term of the unit-information ``g = N`` rivals
+    the residual sum of squares and widens the 30 dB posterior sd of :math:`\beta` by a
+    third (Liang et al.'s information paradox); one ``g`` shared by all terms takes
+    mode 1's scale for a relaxation term of a few per cent and over-penalises it (by
+    about :math:`\tfrac12\ln(\hat g_1/\hat g_j)`, 4-5 nats). Under this prior the
+    posterior of :math:`\phi` is that of flat amplitude priors to within 0.2 % of its
+    sd. With :math:`u = L^{-1}D^{-1}\tilde X_c^T\tilde y_c`, the terms' sequential
+    explained sums of squares :math:`R_j = |u_j|^2`, the residual sum of squares
+    :math:`R_{ss} = S_0 - \sum_j R_j` (:math:`S_0 = \tilde y_c^T\tilde y_c`) and
+    :math:`S(g) = R_{ss} + \sum_j R_j/(1+g_j)`, integrating :math:`c`, ``b`` and
+    :math:`\sigma` gives
 
     .. math::
 
         \ln p(y \mid \phi, g) = \ln\Gamma\!\big(\tfrac{N-1}{2}\big) - \ln 2
           - \tfrac{N-1}{2}\ln\pi + \tfrac12\ln(1-\rho^2) - \tfrac12\ln(1^T Q 1)
-          - \tfrac p2 \ln(1+g) - \tfrac{N-1}{2}\ln\Big(S_0 - \tfrac{g}{1+g} R\Big)
+          - \sum_j \tfrac{p_j}2 \ln(1+g_j) - \tfrac{N-1}{2}\ln S(g)
 
-    (:func:`g_prior_log_marginal`), and the one-dimensional integral over ``g`` is done
-    per point by the trapezoid rule in :math:`\ln g` (:func:`family_log_marginal`,
-    accurate to :math:`10^{-5}` nats). The conditionals are exact: ``g`` from its
-    weights on the nodes, :math:`\sigma^2 \mid g, \phi, y \sim \text{Inv-Gamma}((N-1)/2,
-    S/2)` with :math:`S = S_0 - gR/(1+g)`, :math:`b \mid \sigma, g, \phi, y \sim
-    \mathcal N(\tfrac{g}{1+g}\hat b, \tfrac{g}{1+g}\sigma^2 (\tilde X_c^T\tilde
-    X_c)^{-1})`, :math:`c \mid b, \sigma \sim \mathcal N((1^TQ(y - Xb))/(1^TQ1),
-    \sigma^2/(1^TQ1))` (:func:`draw_linear`).
+    (:func:`g_prior_log_marginal` for one common ``g``). Integrating the ``g_j``:
+    :math:`\ln S(g)` is linearised about :math:`\ln R_{ss}` (where the integrand has its
+    mass, :math:`R_j/(1+g_j) \sim R_{ss}/N`, so the error is about :math:`2/N` nats),
+    which makes the integral a product of one-dimensional ones, each by the trapezoid
+    rule in :math:`\ln g_j` (:func:`family_log_marginal`). The conditionals are exact:
+    each :math:`g_j` from its weights on the nodes, :math:`\sigma^2 \mid g, \phi, y \sim
+    \text{Inv-Gamma}((N-1)/2, S(g)/2)`, :math:`w_j \mid \sigma, g_j \sim \mathcal
+    N(\tfrac{g_j}{1+g_j} u_j, \tfrac{g_j}{1+g_j}\sigma^2 I)`, :math:`b = D^{-1}L^{-T}w`,
+    :math:`c \mid b, \sigma \sim \mathcal N((1^TQ(y - Xb))/(1^TQ1), \sigma^2/(1^TQ1))`
+    (:func:`draw_linear`). :math:`\tilde y = P y`, :math:`P` the AR(1) prewhitening
+    matrix, :math:`P^T P = Q`, :math:`|P| = \sqrt{1-\rho^2}` (:math:`Q = I`: white).
 
 Closed forms after prewhitening
     :math:`Q` is tridiagonal (:math:`Q_{00} = Q_{N-1,N-1} = 1`, :math:`1+\rho^2` inside,
@@ -74,6 +79,7 @@ Closed forms after prewhitening
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import NamedTuple
 
@@ -249,6 +255,7 @@ class _Centred(NamedTuple):
     s0: NDArray  # (K,)
     explained: NDArray  # (K,) R
     ok: NDArray  # (K,)
+    u: NDArray  # (K, p) whitened right-hand side L^-1 D^-1 h_c
 
 
 def _centre(ne: _Normal) -> _Centred:
@@ -284,7 +291,7 @@ def _centre_unchecked(ne: _Normal) -> _Centred:
     u = _solve_lower(chol, hs)
     explained = np.sum(u * u, axis=1)
     bs = _solve_upper(chol, u)
-    return _Centred(a11, ax, chol, scale, bs / scale, s0, explained, ok & (s0 > 0))
+    return _Centred(a11, ax, chol, scale, bs / scale, s0, explained, ok & (s0 > 0), u)
 
 
 def _solve_lower(chol: NDArray, b: NDArray) -> NDArray:
@@ -302,45 +309,73 @@ _LN_G_STEP = 0.5
 _LN_G_WINDOW = np.arange(-8.0, 12.0 + 1e-9, _LN_G_STEP)
 
 
-def _g_integrand(s0: NDArray, explained: NDArray, p: int, n: int) -> tuple[NDArray, NDArray]:
-    r"""Log integrand of the hyper-g/n mixture on nodes of :math:`u = \ln g`, and the nodes' ``g``.
+def _block_sizes(model: TapModel) -> tuple[int, ...]:
+    """Coefficients per term, in column order: mode 1, [mode 3], [relaxation], [creep]."""
+    return tuple(2 if c else 1 for c in model.root_is_complex)
 
-    :math:`\int_0^\infty p(y\mid\phi,g)\,p(g)\,dg = \int p(y\mid\phi,e^u)\,p(e^u)\,e^u\,du`
-    with the hyper-g/n prior :math:`p(g) = \frac{a-2}{2N}(1 + g/N)^{-a/2}` (proper for
-    :math:`a > 2`). The integrand is smooth and unimodal in ``u`` with tails
-    :math:`e^{u}` (left) and :math:`e^{-(p+a-2)u/2}` (right); the trapezoid rule
-    (spacing 0.5) runs over ``[-8, 12]`` around the local empirical-Bayes
-    :math:`\hat g = \max(F - 1, e^{-2})`, :math:`F = \frac{R/p}{(S_0-R)/(N-1-p)}`
-    (Liang et al., sec. 2.3), per point. Shapes: ``(K, G)``.
+
+def _g_integrand(
+    r_block: NDArray, rss: NDArray, p_block: int, p_total: int, n: int
+) -> tuple[NDArray, NDArray]:
+    r"""Log integrand over :math:`u = \ln g` of one term's hyper-g/n mixture, and the nodes' ``g``.
+
+    .. math:: \int_0^\infty (1+g)^{-p_j/2}\,
+              \exp\!\Big(-\frac{N-1}{2}\,\frac{R_j}{(1+g)\,R_{ss}}\Big)\,p(g)\,dg
+
+    with :math:`p(g) = \frac{a-2}{2N}(1 + g/N)^{-a/2}`, by the trapezoid rule in ``u``
+    (spacing 0.5) over ``[-8, 12]`` around the local empirical-Bayes
+    :math:`\hat g = \max(F_j - 1, e^{-2})`, :math:`F_j = \frac{R_j/p_j}{R_{ss}/(N-1-p)}`
+    (Liang et al., sec. 2.3), per point. Shapes ``(K, G)``.
     """
     with np.errstate(divide="ignore", invalid="ignore"):
-        f = (explained / p) / (np.maximum(s0 - explained, 1e-300 * s0) / max(n - 1 - p, 1))
+        f = (r_block / p_block) / (np.maximum(rss, 1e-300) / max(n - 1 - p_total, 1))
         u0 = np.log(np.maximum(f - 1.0, math.exp(-2.0)))
+    u0 = np.clip(np.where(np.isfinite(u0), u0, 0.0), -2.0, 600.0)
     u = u0[:, None] + _LN_G_WINDOW[None, :]
     g = np.exp(u)
-    frac = g / (1.0 + g)
     a = HYPER_G_A
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        s = s0[:, None] - frac * explained[:, None]
         lg1 = np.logaddexp(0.0, u)  # ln(1 + g) without overflow
         logw = math.log((a - 2) / (2 * n)) - 0.5 * a * np.logaddexp(0.0, u - math.log(n))
-        val = -0.5 * p * lg1 - 0.5 * (n - 1) * np.log(s) + logw + u + math.log(_LN_G_STEP)
-    return np.where(s > 0, val, -np.inf), g
+        quad = (0.5 * (n - 1)) * (r_block / rss)[:, None] * np.exp(-lg1)
+        val = -0.5 * p_block * lg1 - quad + logw + u + math.log(_LN_G_STEP)
+    return np.where(np.isfinite(val), val, -np.inf), g
 
 
 def _logsumexp_rows(x: NDArray) -> NDArray:
-    m = np.max(x, axis=1)
+    m = np.max(x, axis=-1)
     safe = np.where(np.isfinite(m), m, 0.0)
     with np.errstate(divide="ignore"):
-        return safe + np.log(np.sum(np.exp(x - safe[:, None]), axis=1))
+        return safe + np.log(np.sum(np.exp(x - safe[..., None]), axis=-1))
+
+
+class _Blocks(NamedTuple):
+    rss: NDArray  # (K,) full least-squares residual sum of squares
+    r: NDArray  # (K, n_blocks) sequential explained sums of squares R_j
+    log_int: NDArray  # (K, n_blocks, G) log integrands
+    g: NDArray  # (K, n_blocks, G) nodes
+
+
+def _blocks(model: TapModel, c: _Centred, n: int) -> _Blocks:
+    """Per-term explained sums of squares (sequential, in column order) and g-integrands."""
+    sizes = _block_sizes(model)
+    edges = np.cumsum((0, *sizes))
+    r = np.stack([np.sum(c.u[:, a:b] ** 2, axis=1) for a, b in itertools.pairwise(edges)], 1)
+    rss = c.s0 - c.explained
+    ints, nodes = [], []
+    for j, pj in enumerate(sizes):
+        val, g = _g_integrand(r[:, j], rss, pj, model.n_linear, n)
+        ints.append(val)
+        nodes.append(g)
+    return _Blocks(rss, r, np.stack(ints, 1), np.stack(nodes, 1))
 
 
 def family_log_marginal(model: TapModel, phi: ArrayLike, data: TapData) -> NDArray[np.float64]:
     r"""Log marginal likelihood :math:`\ln p(y \mid \phi)` of a family member (module docstring).
 
-    The offset (flat), the other linear coefficients (g-prior, ``g`` with the hyper-g/n
-    prior) and the noise sd (Jeffreys) are integrated out; the constant depends on ``N``
-    only, so values of different models on the same window compare.
+    The offset (flat), the other linear coefficients (a g-prior per term, each ``g`` with
+    the hyper-g/n prior) and the noise sd (Jeffreys) are integrated out; the constant
+    depends on ``N`` only, so values of different models on the same window compare.
 
     Parameters
     ----------
@@ -361,16 +396,17 @@ def family_log_marginal(model: TapModel, phi: ArrayLike, data: TapData) -> NDArr
     ne = _normal_equations(model, x, data)
     c = _centre(ne)
     n = data.n
-    ok = c.ok
     out = np.full(x.shape[0], -np.inf)
+    blk = _blocks(model, c, n)
+    ok = c.ok & (blk.rss > 0)
     if not ok.any():
         return out
-    integrand, _ = _g_integrand(c.s0[ok], c.explained[ok], model.n_linear, n)
     const = gammaln(0.5 * (n - 1)) - math.log(2.0) - 0.5 * (n - 1) * math.log(math.pi)
     rho = ne.rho[ok]
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):
         val = const + 0.5 * np.log1p(-rho * rho) - 0.5 * np.log(c.a11[ok])
-        val = val + _logsumexp_rows(integrand)
+        val -= 0.5 * (n - 1) * np.log(blk.rss[ok])
+        val = val + np.sum(_logsumexp_rows(blk.log_int[ok]), axis=1)
     out[ok] = np.where(np.isfinite(val), val, -np.inf)
     return out
 
@@ -378,10 +414,9 @@ def family_log_marginal(model: TapModel, phi: ArrayLike, data: TapData) -> NDArr
 def g_prior_log_marginal(
     model: TapModel, phi: ArrayLike, data: TapData, g: float
 ) -> NDArray[np.float64]:
-    r""":math:`\ln p(y \mid \phi, g)`: the marginal at a fixed ``g`` (module docstring).
+    r""":math:`\ln p(y \mid \phi, g)` with one fixed ``g`` for every term (module docstring).
 
-    :func:`family_log_marginal` integrates it against the hyper-g/n prior; exposed for
-    checks against brute-force integration.
+    Exact (no linearisation); exposed for checks against brute-force integration.
     """
     x = np.atleast_2d(np.asarray(phi, dtype=float))
     ne = _normal_equations(model, x, data)
@@ -396,7 +431,12 @@ def g_prior_log_marginal(
 
 
 class FamilyConditional(NamedTuple):
-    r"""The exact conditional of the linear parameters, ``g`` and the noise given :math:`\phi`.
+    r"""The exact conditional of the linear parameters, the g's and the noise given :math:`\phi`.
+
+    In the whitened coordinates :math:`w = L^T D\,b` of the centred normal equations
+    (:math:`\tilde X_c^T\tilde X_c = D L L^T D`, columns in term order), term ``j``'s block
+    is :math:`w_j \mid \sigma, g_j \sim \mathcal N(\tfrac{g_j}{1+g_j} u_j,
+    \tfrac{g_j}{1+g_j}\sigma^2 I)`, :math:`u = L^{-1}D^{-1}h_c`.
 
     Attributes
     ----------
@@ -404,18 +444,22 @@ class FamilyConditional(NamedTuple):
         Posterior mean of the linear coefficients given :math:`\phi`, shape ``(K, p+1)``,
         order :attr:`TapModel.linear_names` (offset last) [m/s^2].
     scale_s : numpy.ndarray
-        :math:`S = S_0 - \bar s R` at the posterior mean :math:`\bar s` of
-        :math:`g/(1+g)`, shape ``(K,)`` (about the residual sum of squares).
+        :math:`S = R_{ss} + \sum_j (1-\bar s_j) R_j` at the posterior means
+        :math:`\bar s_j` of :math:`g_j/(1+g_j)`, shape ``(K,)`` (about :math:`R_{ss}`).
     dof : int
         ``N - 1``: :math:`\sigma^2 \mid g \sim \text{Inv-Gamma}(\text{dof}/2, S(g)/2)`.
     shrink : numpy.ndarray
-        Posterior mean of :math:`g/(1+g)`, shape ``(K,)``.
-    chol, scale, a11, ax, rhs_offset : numpy.ndarray
+        :math:`\bar s_j` per coefficient, shape ``(K, p)``.
+    chol, scale, a11, ax, rhs_offset, u : numpy.ndarray
         Factors of the centred normal equations, for :func:`draw_linear`.
-    bhat, s0, explained : numpy.ndarray
-        Centred least-squares coefficients, :math:`S_0` and :math:`R`.
+    bhat, rss, r_blocks : numpy.ndarray
+        Least-squares coefficients ``(K, p)``, residual sum of squares ``(K,)`` and the
+        terms' sequential explained sums of squares ``(K, n_terms)``.
     log_w_g, g_nodes : numpy.ndarray
-        Normalised log posterior weights of the ``g`` nodes and the nodes, ``(K, G)``.
+        Normalised log posterior weights of each term's ``g`` nodes and the nodes,
+        ``(K, n_terms, G)``.
+    block : numpy.ndarray
+        Term of each coefficient, shape ``(p,)``.
     rho : numpy.ndarray
         AR(1) coefficient per point (zeros for white noise).
     """
@@ -429,11 +473,13 @@ class FamilyConditional(NamedTuple):
     a11: NDArray[np.float64]
     ax: NDArray[np.float64]
     rhs_offset: NDArray[np.float64]
+    u: NDArray[np.float64]
     bhat: NDArray[np.float64]
-    s0: NDArray[np.float64]
-    explained: NDArray[np.float64]
+    rss: NDArray[np.float64]
+    r_blocks: NDArray[np.float64]
     log_w_g: NDArray[np.float64]
     g_nodes: NDArray[np.float64]
+    block: NDArray[np.intp]
     rho: NDArray[np.float64]
 
 
@@ -442,26 +488,29 @@ def family_conditional(model: TapModel, phi: ArrayLike, data: TapData) -> Family
     x = np.atleast_2d(np.asarray(phi, dtype=float))
     ne = _normal_equations(model, x, data)
     c = _centre(ne)
-    integrand, g = _g_integrand(c.s0, c.explained, model.n_linear, data.n)
-    log_w = integrand - _logsumexp_rows(integrand)[:, None]
-    shrink = np.sum(np.exp(log_w) * (g / (1.0 + g)), axis=1)
-    b = shrink[:, None] * c.bhat
+    blk = _blocks(model, c, data.n)
+    log_w = blk.log_int - _logsumexp_rows(blk.log_int)[..., None]
+    frac_nodes = blk.g / (1.0 + blk.g)
+    shrink_b = np.sum(np.exp(log_w) * frac_nodes, axis=-1)  # (K, n_blocks)
+    block = np.repeat(np.arange(len(_block_sizes(model))), _block_sizes(model))
+    shrink = shrink_b[:, block]
+    b = _solve_upper(c.chol, shrink * c.u) / c.scale
     offset = (ne.rhs[:, -1] - np.sum(c.ax * b, axis=1)) / c.a11
-    s = c.s0 - shrink * c.explained
+    s = blk.rss + np.sum((1.0 - shrink_b) * blk.r, axis=1)
     return FamilyConditional(
         np.concatenate([b, offset[:, None]], axis=1), s, data.n - 1, shrink, c.chol, c.scale,
-        c.a11, c.ax, ne.rhs[:, -1], c.bhat, c.s0, c.explained, log_w, g, ne.rho,
+        c.a11, c.ax, ne.rhs[:, -1], c.u, c.bhat, blk.rss, blk.r, log_w, blk.g, block, ne.rho,
     )  # fmt: skip
 
 
 def draw_linear(
     cond: FamilyConditional, gen: np.random.Generator
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    r"""Exact draws of ``g``, the innovation sd and the linear coefficients given each point.
+    r"""Exact draws of the ``g``'s, the innovation sd and the linear coefficients per point.
 
-    :math:`g` from its posterior weights on the nodes, then :math:`\sigma^2 \sim
-    \text{Inv-Gamma}((N-1)/2, S(g)/2)`, :math:`b \sim \mathcal N(\tfrac{g}{1+g}\hat b,
-    \tfrac{g}{1+g}\sigma^2 (\tilde X_c^T\tilde X_c)^{-1})`, then the offset.
+    Each term's :math:`g_j` from its posterior weights on the nodes, then
+    :math:`\sigma^2 \sim \text{Inv-Gamma}((N-1)/2, S(g)/2)`, the whitened blocks
+    :math:`w_j` (:class:`FamilyConditional`), :math:`b = D^{-1}L^{-T}w`, then the offset.
 
     Returns
     -------
@@ -471,19 +520,18 @@ def draw_linear(
     coef : numpy.ndarray
         Shape ``(K, p+1)``, offset last [m/s^2].
     """
-    k = cond.coef.shape[0]
+    k, n_blocks, n_nodes = cond.log_w_g.shape
     p = cond.chol.shape[1]
-    cdf = np.cumsum(np.exp(cond.log_w_g), axis=1)
-    u = np.asarray(gen.random(size=k))
-    idx = np.minimum(np.sum(cdf < u[:, None] * cdf[:, -1:], axis=1), cdf.shape[1] - 1)
-    g = cond.g_nodes[np.arange(k), idx]
-    frac = g / (1.0 + g)
-    s = cond.s0 - frac * cond.explained
+    cdf = np.cumsum(np.exp(cond.log_w_g), axis=-1)
+    u_rand = np.asarray(gen.random(size=(k, n_blocks)))
+    idx = np.minimum(np.sum(cdf < (u_rand * cdf[..., -1])[..., None], axis=-1), n_nodes - 1)
+    g = np.take_along_axis(cond.g_nodes, idx[..., None], axis=-1)[..., 0]
+    frac_b = g / (1.0 + g)
+    s = cond.rss + np.sum((1.0 - frac_b) * cond.r_blocks, axis=1)
     sigma2 = s / gen.chisquare(cond.dof, size=k)
-    z = gen.standard_normal((k, p))
-    # b = frac bhat + sqrt(frac) sigma D^-1 L^-T z  (centred Gram = D L L^T D)
-    dev = _solve_upper(cond.chol, z) / cond.scale
-    b = frac[:, None] * cond.bhat + np.sqrt(frac * sigma2)[:, None] * dev
+    frac = frac_b[:, cond.block]
+    w = frac * cond.u + np.sqrt(frac * sigma2[:, None]) * gen.standard_normal((k, p))
+    b = _solve_upper(cond.chol, w) / cond.scale
     mean_c = (cond.rhs_offset - np.sum(cond.ax * b, axis=1)) / cond.a11
     c = mean_c + np.sqrt(sigma2 / cond.a11) * gen.standard_normal(k)
     return np.sqrt(sigma2), np.concatenate([b, c[:, None]], axis=1)

@@ -31,10 +31,12 @@ Search (:func:`select_model`)
     complex exponential in ``[1.2, 3.2] x f1`` (mode 3, both decay options), and the
     reduction of the residual sum of squares by one exponential column from a grid
     (relaxation, creep). Screened terms are fitted (from the current mode and the
-    screen's estimate) and the one that raises the evidence most is added; the search
-    stops when none raises it. Screening thresholds (:data:`SCREEN`) are below the
-    evidence's own Occam penalty, so they only spare fits that could not win. A clean
-    tap costs one fit.
+    screen's estimate) and the one of highest evidence is added if the model stays
+    within :data:`INCLUDE_MARGIN` of the best evidence found (an asymmetric loss: a
+    missing term biases, a superfluous one only widens); the search stops otherwise.
+    Screening thresholds (:data:`SCREEN`) are below the evidence's own Occam penalty,
+    so they only spare fits that could not win (the relaxation term, small and
+    correlated with the decrement, is nearly always tried).
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ from .tap_family import FamilyPrior, TapModel
 from .tap_linear import family_conditional, family_log_marginal, family_mean_signal, innovations
 
 __all__ = [
+    "INCLUDE_MARGIN",
     "MAX_ROUNDS",
     "SCREEN",
     "ModelFit",
@@ -64,10 +67,16 @@ __all__ = [
 _TWO_PI = 2.0 * math.pi
 #: Largest number of forward-selection rounds (terms added).
 MAX_ROUNDS = 4
+#: A term is added while the model stays within this many nats of log evidence of the
+#: best model fitted (posterior odds 1 : 3): leaving out a term that is present biases
+#: the decrement, adding one that is absent only widens its interval a little, so the
+#: decision that minimises the expected loss, with a loss ratio of 3, adds a term down
+#: to a posterior probability of 1/4.
+INCLUDE_MARGIN = math.log(3.0)
 #: Screening thresholds: score statistics (chi-square-like, in units of the noise
 #: variance) a term must exceed to be fitted, and the lag-1 autocorrelation (times
 #: sqrt N) for the AR(1) noise model.
-SCREEN = {"mode3": 12.0, "relaxation": 8.0, "creep": 8.0, "rho_z": 3.0}
+SCREEN = {"mode3": 12.0, "relaxation": 2.0, "creep": 6.0, "rho_z": 3.0}
 #: A second periodogram peak is tried as mode 1 if its power is at least this
 #: fraction of the highest one's.
 SECOND_PEAK = 0.1
@@ -519,17 +528,17 @@ def select_model(
     fit = fit_mode1(data, prior)
     tried = [(fit.model.descriptor, fit.log_evidence)]
     n_evals = fit.n_evals
+    best_ev = fit.log_evidence
     for _ in range(max_rounds if family else 0):
         best = None
         for model, start, step in _candidates(fit, data, prior):
             cand = fit_model(model, data, prior, start, step)
             n_evals += cand.n_evals
             tried.append((model.descriptor, cand.log_evidence))
-            if cand.log_evidence > fit.log_evidence and (
-                best is None or cand.log_evidence > best.log_evidence
-            ):
+            if best is None or cand.log_evidence > best.log_evidence:
                 best = cand
-        if best is None:
+        if best is None or not best.log_evidence > best_ev - INCLUDE_MARGIN:
             break
         fit = best
+        best_ev = max(best_ev, fit.log_evidence)
     return Selection(fit, tuple(tried), n_evals)

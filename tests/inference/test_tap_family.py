@@ -25,8 +25,10 @@ ATOL_DENSE = 1e-8
 #: Closed form against brute-force quadrature over (b, c, sigma): trapezoid rules on
 #: smooth bell-shaped integrands, 21-25 nodes per axis.
 ATOL_BRUTE = 2e-3
-#: The adaptive ln g rule against a fine trapezoid over ln g in [-30, 80].
-ATOL_G = 1e-4
+#: The per-term hyper-g mixture (adaptive ln g rule, the marginal linearised in the
+#: terms' shrinkage: an error of about 2/N nats, N = 300 here) against exact quadrature
+#: over every g.
+ATOL_G = 1e-2
 #: Monte Carlo tolerance of draw moments [standard errors].
 Z_MC = 4.5
 
@@ -149,31 +151,50 @@ def test_fixed_g_marginal_matches_brute_force_integration():
     assert want == pytest.approx(brute, abs=ATOL_BRUTE)
 
 
-def test_hyper_g_mixture_matches_fine_quadrature():
-    """The adaptive trapezoid over ln g against a fine one over ln g in [-30, 80]."""
+def _log_hyper_g(u):
+    """ln(p(g) g) of the hyper-g/n prior at u = ln g, for the window of ``_window``."""
+    n = 300
+    a = HYPER_G_A
+    return math.log((a - 2) / (2 * n)) - 0.5 * a * np.logaddexp(0, u - math.log(n)) + u
+
+
+@pytest.mark.parametrize("model", [TapModel(), TapModel(creep=True)], ids=["one", "two"])
+def test_hyper_g_mixture_matches_exact_quadrature(model):
+    """One hyper-g/n per term, integrated exactly on a fine grid (1-D or 2-D)."""
     data, _ = _window()
     gen = np.random.default_rng(8)
     n = data.n
-    a = HYPER_G_A
-    u = np.linspace(-30.0, 80.0, 44001)
-    g = np.exp(u)
-    for model in MODELS:
-        phi = _phi(model, gen)
-        got = float(family_log_marginal(model, phi, data)[0])
-        fixed = float(g_prior_log_marginal(model, phi, data, 1.0)[0])
-        cond = family_conditional(model, phi[None], data)
-        s0, r = float(cond.s0[0]), float(cond.explained[0])
-        p = model.n_linear
-        # ln p(y | phi, g) - ln p(y | phi, g = 1), in closed form
-        rel = -0.5 * p * (np.logaddexp(0, u) - math.log(2.0))
-        rel -= 0.5 * (n - 1) * (np.log(s0 - g / (1 + g) * r) - math.log(s0 - 0.5 * r))
-        fine = (
-            fixed + rel + math.log((a - 2) / (2 * n)) - 0.5 * a * np.logaddexp(0, u - math.log(n))
+    phi = _phi(model, gen)
+    got = float(family_log_marginal(model, phi, data)[0])
+    cond = family_conditional(model, phi[None], data)
+    rss, r = float(cond.rss[0]), cond.r_blocks[0]
+    s0 = rss + float(r.sum())
+    # the constant of the marginal, from the fixed-g closed form at g = 1
+    fixed = float(g_prior_log_marginal(model, phi, data, 1.0)[0])
+    const = (
+        fixed + 0.5 * model.n_linear * math.log(2.0) + 0.5 * (n - 1) * math.log(s0 - 0.5 * r.sum())
+    )
+    sizes = [2 if c else 1 for c in model.root_is_complex]
+    if len(sizes) == 1:
+        u = np.linspace(-30.0, 80.0, 44001)
+        g = np.exp(u)
+        val = -0.5 * sizes[0] * np.logaddexp(0, u) - 0.5 * (n - 1) * np.log(
+            s0 - g / (1 + g) * r[0]
         )
-        fine += u
-        mx = fine.max()
-        want = mx + math.log(np.trapezoid(np.exp(fine - mx), u))
-        assert got == pytest.approx(want, abs=ATOL_G)
+        val += _log_hyper_g(u)
+        mx = val.max()
+        want = const + mx + math.log(np.trapezoid(np.exp(val - mx), u))
+    else:
+        u = np.linspace(-15.0, 45.0, 1201)
+        g = np.exp(u)
+        f = g / (1 + g)
+        s = s0 - f[:, None] * r[0] - f[None, :] * r[1]
+        val = -0.5 * sizes[0] * np.logaddexp(0, u)[:, None] - 0.5 * sizes[1] * np.logaddexp(0, u)
+        val = val - 0.5 * (n - 1) * np.log(s) + _log_hyper_g(u)[:, None] + _log_hyper_g(u)
+        mx = val.max()
+        inner = np.trapezoid(np.exp(val - mx), u, axis=1)
+        want = const + mx + math.log(np.trapezoid(inner, u))
+    assert got == pytest.approx(want, abs=ATOL_G)
 
 
 @pytest.mark.parametrize("model", MODELS[:4], ids=lambda m: m.descriptor)
@@ -191,14 +212,24 @@ def test_mean_signal_and_conditional_match_explicit_computation(model):
     coef = gen.normal(size=x.shape[1])
     mu = family_mean_signal(model, phi[None], coef[None], data)[0]
     np.testing.assert_allclose(mu, x @ coef, atol=1e-10)
-    # the conditional mean of b is the shrunk least-squares fit in the whitened metric
     cond = family_conditional(model, phi[None], data)
     design = np.column_stack([xt, ut])
     ls = np.linalg.lstsq(design, yt, rcond=None)[0]
-    shrink = float(cond.shrink[0])
-    assert 0.5 < shrink < 1.0
     np.testing.assert_allclose(cond.bhat[0], ls[:-1], rtol=1e-7, atol=1e-9)
-    np.testing.assert_allclose(cond.coef[0, :-1], shrink * ls[:-1], rtol=1e-7, atol=1e-9)
+    # sequential explained sums of squares: mode 1 alone first (centred, whitened)
+    xc = xt - np.outer(ut, ut @ xt) / (ut @ ut)
+    yc = yt - ut * (ut @ yt) / (ut @ ut)
+    b1 = np.linalg.lstsq(xc[:, :2], yc, rcond=None)[0]
+    assert cond.r_blocks[0, 0] == pytest.approx(yc @ (xc[:, :2] @ b1), rel=1e-8)
+    full = yc @ (xc @ np.linalg.lstsq(xc, yc, rcond=None)[0])
+    assert cond.r_blocks[0].sum() == pytest.approx(full, rel=1e-8)
+    assert cond.rss[0] == pytest.approx(yc @ yc - full, rel=1e-8)
+    # the posterior mean: each term's whitened block shrunk by its own factor
+    chol = np.linalg.cholesky(xc.T @ xc)
+    w = np.linalg.solve(chol, xc.T @ yc)
+    want = np.linalg.solve(chol.T, cond.shrink[0] * w)
+    np.testing.assert_allclose(cond.coef[0, :-1], want, rtol=1e-7, atol=1e-9)
+    assert np.all((cond.shrink > 0.5) & (cond.shrink < 1.0))
 
 
 def test_linear_draws_have_the_conditional_moments():

@@ -326,8 +326,10 @@ def _periodogram_peaks(y: NDArray, dt_s: float, band_hz: tuple[float, float], k:
 def fit_mode1(data: TapData, prior: FamilyPrior) -> ModelFit:
     """Fit of the one-mode white-noise model from the periodogram's two highest peaks.
 
-    For each peak, the best decrement of a 16-point log grid over the prior (at the
-    peak's frequency) starts :func:`fit_model`; the higher posterior wins.
+    For each peak: the best decrement of a 16-point log grid over the prior at the
+    peak's frequency, the best frequency of an 81-point grid within 4 % of the peak at
+    that decrement, and the best decrement again start :func:`fit_model`; the higher
+    posterior wins.
     """
     model = TapModel()
     lb = prior.mode1.log_bounds
@@ -335,9 +337,16 @@ def fit_mode1(data: TapData, prior: FamilyPrior) -> ModelFit:
     best: ModelFit | None = None
     for f in _periodogram_peaks(data.acceleration_m_s2, data.dt_s, prior.mode1.f_hz):
         lf = float(np.clip(math.log(f), lb[0, 1], lb[1, 1]))
+        # decrement on a grid at the peak, then frequency on a fine grid around it (the
+        # peak of a damped, finite record is off f by up to a fraction of 1/T), then
+        # the decrement again: a start inside the likelihood's quadratic core
         grid = np.stack([lbeta, np.full_like(lbeta, lf)], axis=1)
-        vals = family_log_marginal(model, grid, data)
-        start = grid[int(np.argmax(vals))]
+        lb_best = grid[int(np.argmax(family_log_marginal(model, grid, data))), 0]
+        lfs = np.clip(lf + np.linspace(-0.04, 0.04, 81), lb[0, 1], lb[1, 1])
+        grid = np.stack([np.full_like(lfs, lb_best), lfs], axis=1)
+        lf = float(grid[int(np.argmax(family_log_marginal(model, grid, data))), 1])
+        grid = np.stack([lbeta, np.full_like(lbeta, lf)], axis=1)
+        start = grid[int(np.argmax(family_log_marginal(model, grid, data)))]
         fit = fit_model(model, data, prior, start)
         if best is None or fit.log_post > best.log_post:
             best = fit

@@ -14,6 +14,10 @@ Proposal
     :data:`ADAPT_INFLATION` and with :data:`ADAPT_DOF` degrees of freedom, replaces the
     first (:func:`adaptive_importance`).
 
+Proposals outside the target's support (the prior box) are replaced by new ones: this
+is importance sampling from the proposal truncated to the support, whose normalising
+constant cancels in the self-normalised weights.
+
 Pareto smoothing and its diagnostic (Vehtari, Simpson, Gelman, Yao and Gabry 2024,
 *JMLR* 25(72))
     The largest weights are replaced by the expected order statistics of a generalised
@@ -57,6 +61,8 @@ __all__ = [
 PROPOSAL_DOF = 10.0
 #: Scale of the proposal relative to the Laplace standard deviations.
 PROPOSAL_INFLATION = 1.15
+#: Rounds of replacing proposals that fall outside the target's support.
+MAX_REFILLS = 3
 #: Degrees of freedom and inflation of the adapted proposal.
 ADAPT_DOF = 5.0
 ADAPT_INFLATION = 1.3
@@ -158,8 +164,24 @@ def laplace_importance(
     mean = np.asarray(mode, dtype=float).ravel()
     c = np.asarray(cov, dtype=float) * inflation**2
     chol = np.linalg.cholesky(0.5 * (c + c.T))
-    x, log_q = _student_t(mean, chol, int(n_draws), gen, dof)
+    n_draws = int(n_draws)
+    x, log_q = _student_t(mean, chol, n_draws, gen, dof)
     log_p = np.asarray(log_prob(x), dtype=float)
+    # proposals outside the support are replaced by new ones: importance sampling from
+    # the proposal truncated to the support, whose normalising constant cancels in the
+    # self-normalised weights
+    for _ in range(MAX_REFILLS):
+        ok = np.isfinite(log_p)
+        n_ok = int(ok.sum())
+        if n_ok >= n_draws or n_ok == 0:
+            break
+        extra = int(min(4 * n_draws, math.ceil(1.2 * (n_draws - n_ok) * x.shape[0] / n_ok)))
+        x2, lq2 = _student_t(mean, chol, extra, gen, dof)
+        lp2 = np.asarray(log_prob(x2), dtype=float)
+        keep = np.isfinite(lp2)
+        x = np.concatenate([x[ok], x2[keep]])[:n_draws]
+        log_q = np.concatenate([log_q[ok], lq2[keep]])[:n_draws]
+        log_p = np.concatenate([log_p[ok], lp2[keep]])[:n_draws]
     raw = np.where(np.isfinite(log_p), log_p - log_q, -np.inf)
     finite = np.isfinite(raw)
     if finite.sum() < 10:

@@ -20,8 +20,9 @@ Criterion: the Laplace evidence
     the g-prior on the linear parameters (:func:`~bayesmuscle.inference.tap_family.
     family_log_marginal`); :math:`P_{\text{box}}` is the mass of the Gaussian inside the
     prior box (product over the coordinates; it matters only for a mode at a bound).
-    Every model has the same prior probability, so the model of highest evidence is the
-    most probable one; it is chosen.
+    Every model has the same prior probability, so evidence ranks the models by their
+    posterior probability; the search below keeps a term unless the model with it is
+    more than :data:`INCLUDE_MARGIN` (ln 3) below the best evidence found.
 
 Search (:func:`select_model`)
     Forward selection from the one-mode white-noise model, at most

@@ -556,7 +556,7 @@ def boundary_pileup(
     r"""Reasons a posterior piles up on its prior box's bounds (empty if it does not).
 
     For each parameter :math:`j` with a finite bound :math:`b_j`, the share of
-    draws with :math:`|	heta_j - b_j| < 0.1\,\mathrm{sd}(	heta_j)`
+    draws with :math:`|\theta_j - b_j| < 0.1\,\mathrm{sd}(\theta_j)`
     (:data:`PILEUP_BAND_SD`) must not exceed :data:`PILEUP_FRACTION` (2 %).
 
     Parameters

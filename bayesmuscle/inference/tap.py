@@ -1,4 +1,4 @@
-r"""The posterior of one tap: a damped sinusoid with its linear parameters integrated out.
+r"""The posterior of one tap: damped modes with their linear parameters integrated out.
 
 Window
     The free oscillation starts where the tap force ends: the samples from
@@ -83,26 +83,37 @@ Priors on :math:`(\beta, f)` (:class:`TapPrior`)
     (the log-uniform prior is flat there); with :math:`\beta = 2\pi\alpha/\omega =
     \alpha/f`, :math:`\alpha = \beta f` and :math:`\omega = 2\pi f`.
 
-Sampling
-    The mode is found from the device-style ``(D, F)`` and a coarse grid
-    (:func:`tap_laplace`); its Laplace approximation (inverse Fisher information,
-    :func:`~bayesmuscle.bounds.crb_damped_sinusoid`) starts the walkers and drives
-    independence Metropolis-Hastings proposals (multivariate Student-t, mixed with
-    stretch moves: ``moves="independence"`` of
-    :class:`~bayesmuscle.inference.sampling.SamplerConfig`). The posterior of one
-    tap is nearly Gaussian in :math:`\theta`, so the integrated autocorrelation time
-    is about 2.5 steps and :data:`TAP_SAMPLER_CONFIG` (4 ensembles of 8 walkers, 20
-    warm-up and 150 kept steps, extended if needed) gives a bulk ESS of about 2000.
-    Convergence (R-hat across ensembles, bulk/tail ESS, IAT) is checked by
-    :func:`~bayesmuscle.inference.sampling.sample`; a run that fails is flagged
-    (``diagnostics.converged``) and warned about.
+The one-mode white-noise core and the model family
+    The functions above (:func:`tap_log_marginal`, :func:`tap_conditional`,
+    :func:`tap_mean_signal`, :func:`tap_laplace`) are the one-mode, white-noise model
+    with flat priors on the linear parameters. :func:`analyze_tap` goes further: it
+    chooses the tap's model from the tap model family
+    (:mod:`~bayesmuscle.inference.tap_family`: a third mode, the exact layer's
+    relaxation term, baseline creep, AR(1) noise; proper priors, the linear parts under
+    a hyper-g/n mixture of g-priors) by Laplace evidence
+    (:mod:`~bayesmuscle.inference.tap_select`), and runs the QC checks
+    (:mod:`~bayesmuscle.inference.tap_qc`). On one-mode white-noise taps the family's
+    posterior of :math:`(\beta, f)` agrees with the flat-prior one to a few tenths of
+    a percent of its standard deviation.
+
+Sampling (:mod:`~bayesmuscle.inference.tap_posterior`)
+    The chosen model's posterior of its nonlinear parameters is drawn from its Laplace
+    approximation corrected by Pareto-smoothed importance sampling (1500 proposals of a
+    multivariate Student-t, one adaptation where :math:`\hat k` is high,
+    :mod:`~bayesmuscle.inference.importance`), resampled to 4 x 250 draws; where
+    :math:`\hat k` or the weights' ESS fail, emcee runs instead
+    (:func:`~bayesmuscle.inference.sampling.sample` with independence proposals built
+    on the Laplace approximation and :data:`TAP_SAMPLER_CONFIG`). ``method`` of
+    :class:`TapResult` says which; its diagnostics are the weights' ESS and k-hat, or
+    emcee's ESS, R-hat and IAT.
 
 Derived per draw
     ``beta``, ``n`` (:func:`~bayesmuscle.model.n_from_beta`), ``f_hz``,
     ``omega_n_rad_s`` :math:`= \omega/\sqrt{1-n^2}`, ``alpha_per_s``,
     ``omega_d_rad_s``, and from the conditional draws ``b_cos_m_s2``,
     ``b_sin_m_s2``, ``offset_m_s2``, ``amplitude_m_s2``, ``phase_rad``,
-    ``sigma_m_s2``.
+    ``sigma_m_s2`` (the noise's marginal sd); the chosen model's further terms
+    (:data:`EXTRA_VARIABLES`).
 """
 
 from __future__ import annotations
@@ -110,10 +121,8 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -123,8 +132,7 @@ from .._random import RNGLike, as_generator
 from ..bounds import crb_damped_sinusoid
 from ..device import DEFAULT_PROBE_MASS_KG, DeviceParameters, device_parameters
 from ..errors import InputError
-from ..model import n_from_beta
-from ..recording import MAX_FREQUENCY_HZ, MIN_FREQUENCY_HZ, Recording, check_tap
+from ..recording import Recording
 from .sampling import (
     Diagnostics,
     MCMCResult,
@@ -132,11 +140,22 @@ from .sampling import (
     Summary,
     diagnostics_of,
     load_netcdf,
-    sample,
     save_netcdf,
     summarize,
     to_inference_data,
 )
+from .tap_data import TapData, TapPrior, tap_window
+from .tap_data import block_powers as _powers
+from .tap_family import FamilyPrior, TapModel
+from .tap_posterior import (
+    draw_phi,
+    pointwise_log_likelihood,
+    posterior_variables,
+    predictive_draws,
+    predictive_p_value,
+)
+from .tap_qc import TapChecks, quality_checks
+from .tap_select import select_model
 
 __all__ = [
     "SAMPLED_NAMES",
@@ -169,7 +188,7 @@ TAP_SAMPLER_CONFIG = SamplerConfig(
     n_ensembles=4,
     n_warmup=20,
     n_steps=150,
-    max_steps=2400,
+    max_steps=600,
     n_keep=1024,
     min_ess=400.0,
     rhat_max=1.01,
@@ -178,213 +197,6 @@ TAP_SAMPLER_CONFIG = SamplerConfig(
     progress=None,
     min_draws_per_chain=20,
 )
-
-
-# ---------------------------------------------------------------------------
-# prior
-# ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class TapPrior:
-    r"""Prior on the decrement and the damped frequency of one tap.
-
-    Independent on the box ``beta`` x ``f_hz``, log-uniform
-    (:math:`p(\beta, f) = 1/(\beta f \ln(\beta_1/\beta_0)\ln(f_1/f_0))`) or uniform.
-    See the module docstring for the choice.
-
-    Parameters
-    ----------
-    beta : (float, float), default (0.1, 3.0)
-        Bounds of the logarithmic decrement (dimensionless), ``0 < low < high``.
-    f_hz : (float, float), default (6.0, 60.0)
-        Bounds of the damped frequency [Hz], ``0 < low < high``.
-    shape : {"log-uniform", "uniform"}, default "log-uniform"
-        Density within the box.
-    """
-
-    beta: tuple[float, float] = (0.1, 3.0)
-    f_hz: tuple[float, float] = (MIN_FREQUENCY_HZ, MAX_FREQUENCY_HZ)
-    shape: Literal["log-uniform", "uniform"] = "log-uniform"
-
-    def __post_init__(self) -> None:
-        for name in ("beta", "f_hz"):
-            value = getattr(self, name)
-            try:
-                lo, hi = (float(v) for v in value)
-            except (TypeError, ValueError):
-                raise ValueError(f"{name} must be a pair (low, high)") from None
-            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
-                raise ValueError(f"{name} bounds must satisfy 0 < low < high, got {value}")
-            object.__setattr__(self, name, (lo, hi))
-        if self.shape not in ("log-uniform", "uniform"):
-            raise ValueError("shape must be 'log-uniform' or 'uniform'")
-
-    @property
-    def log_bounds(self) -> NDArray[np.float64]:
-        r"""Bounds of :math:`\theta = (\ln\beta, \ln f)`, shape ``(2, 2)`` (rows low, high)."""
-        return np.log(np.array([[self.beta[0], self.f_hz[0]], [self.beta[1], self.f_hz[1]]]))
-
-    def log_density_theta(self, theta: ArrayLike) -> NDArray[np.float64]:
-        r"""Normalised log prior density of :math:`\theta = (\ln\beta, \ln f)`.
-
-        Parameters
-        ----------
-        theta : array_like, shape ``(..., 2)``
-
-        Returns
-        -------
-        numpy.ndarray
-            ``log p(theta)``, shape ``(...)``; ``-inf`` outside the box. Uniform shape:
-            :math:`\ln\beta + \ln f - \ln(\Delta\beta\,\Delta f)` (the Jacobian).
-        """
-        th = np.asarray(theta, dtype=float)
-        lb = self.log_bounds
-        inside = np.all((th >= lb[0]) & (th <= lb[1]), axis=-1)
-        if self.shape == "log-uniform":
-            val = -math.log(lb[1, 0] - lb[0, 0]) - math.log(lb[1, 1] - lb[0, 1])
-            dens = np.full(th.shape[:-1], val)
-        else:
-            area = (self.beta[1] - self.beta[0]) * (self.f_hz[1] - self.f_hz[0])
-            dens = th[..., 0] + th[..., 1] - math.log(area)
-        return np.where(inside, dens, -np.inf)
-
-    def log_density(self, beta: ArrayLike, f_hz: ArrayLike) -> NDArray[np.float64]:
-        """Normalised log prior density of ``(beta, f_hz)`` [1/Hz]; ``-inf`` outside."""
-        b = np.asarray(beta, dtype=float)
-        f = np.asarray(f_hz, dtype=float)
-        inside = (b >= self.beta[0]) & (b <= self.beta[1]) & (f >= self.f_hz[0])
-        inside &= f <= self.f_hz[1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            th = np.stack([np.log(np.where(inside, b, 1.0)), np.log(np.where(inside, f, 1.0))], -1)
-            out = self.log_density_theta(th) - th[..., 0] - th[..., 1]
-        return np.where(inside, out, -np.inf)
-
-    def sample(
-        self, size: int | tuple[int, ...] = (), rng: RNGLike = None
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Draw ``(beta, f_hz)`` from the prior (for simulation-based calibration).
-
-        Parameters
-        ----------
-        size : int or tuple of int
-        rng : numpy.random.Generator, int or None
-
-        Returns
-        -------
-        beta, f_hz : numpy.ndarray
-        """
-        gen = as_generator(rng)
-        shape = (size,) if isinstance(size, int | np.integer) else tuple(size)
-        u = gen.random((*shape, 2))
-        out = []
-        for j, (lo, hi) in enumerate((self.beta, self.f_hz)):
-            if self.shape == "log-uniform":
-                out.append(lo * (hi / lo) ** u[..., j])
-            else:
-                out.append(lo + (hi - lo) * u[..., j])
-        return out[0], out[1]
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-friendly dict."""
-        return {"beta": list(self.beta), "f_hz": list(self.f_hz), "shape": self.shape}
-
-    @classmethod
-    def from_dict(cls, d: Mapping[str, Any]) -> TapPrior:
-        """Inverse of :meth:`to_dict`."""
-        return cls(tuple(d["beta"]), tuple(d["f_hz"]), d.get("shape", "log-uniform"))
-
-
-# ---------------------------------------------------------------------------
-# the likelihood core (pure functions; reused by hierarchical models)
-# ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True, eq=False)
-class TapData:
-    r"""The free-oscillation window of one tap, with what the likelihood precomputes.
-
-    Build it with :meth:`from_recording` (or from raw arrays with :meth:`from_arrays`).
-
-    Parameters
-    ----------
-    acceleration_m_s2 : numpy.ndarray
-        Window samples ``y_k`` [m/s^2] (read-only).
-    dt_s : float
-        Sampling interval [s].
-    t_start_s : float
-        Time of the window's first sample from the tap's onset [s] (model time
-        ``t_k = k dt_s`` counts from it).
-    source : str or None
-        Where the data came from.
-    block : numpy.ndarray
-        ``y`` zero-padded and reshaped to ``(J, B)`` for the blocked data term,
-        stored transposed ``(B, J)`` as complex for the matrix product.
-    yy, y_sum : float
-        :math:`\sum y_k^2` [m^2/s^4] and :math:`\sum y_k` [m/s^2].
-    """
-
-    acceleration_m_s2: NDArray[np.float64]
-    dt_s: float
-    t_start_s: float
-    source: str | None
-    block: NDArray[np.complex128]
-    yy: float
-    y_sum: float
-
-    @classmethod
-    def from_arrays(
-        cls,
-        acceleration_m_s2: ArrayLike,
-        dt_s: float,
-        t_start_s: float = 0.0,
-        source: str | None = None,
-    ) -> TapData:
-        """Precompute from window samples [m/s^2] and the sampling interval [s]."""
-        y = np.array(acceleration_m_s2, dtype=float)
-        if y.ndim != 1 or y.size < 8 or not np.all(np.isfinite(y)):
-            raise ValueError("need a 1-D finite window of at least 8 samples")
-        if not (dt_s > 0 and math.isfinite(dt_s)):
-            raise ValueError("dt_s must be positive")
-        n = y.size
-        b = max(1, math.ceil(math.sqrt(n)))
-        j = -(-n // b)
-        blk = np.zeros(j * b, dtype=complex)
-        blk[:n] = y
-        blk = np.ascontiguousarray(blk.reshape(j, b).T)
-        y.setflags(write=False)
-        blk.setflags(write=False)
-        return cls(y, float(dt_s), float(t_start_s), source, blk, float(y @ y), float(y.sum()))
-
-    @classmethod
-    def from_recording(cls, recording: Recording) -> TapData:
-        """The window from ``recording.free_start_index`` to the end (module docstring)."""
-        t, y = recording.free_oscillation()
-        if y.size < 8:
-            raise InputError(
-                recording.source or "recording",
-                f"only {y.size} samples after the tap force ends",
-                "record for longer after the tap",
-            )
-        return cls.from_arrays(y, recording.dt_s, float(t[0]), recording.source)
-
-    @property
-    def n(self) -> int:
-        """Number of samples ``N`` in the window."""
-        return int(self.acceleration_m_s2.size)
-
-    @property
-    def time_s(self) -> NDArray[np.float64]:
-        """Model time ``t_k = k dt_s`` from the window's first sample [s]."""
-        return np.arange(self.n) * self.dt_s
-
-
-def _powers(s: NDArray[np.complex128], data: TapData) -> tuple[NDArray, NDArray]:
-    """``z^r`` (``r < B``) and ``(z^B)^j`` (``j < J``) for ``z = exp(s)``, shapes (K,B), (K,J)."""
-    bn, jn = data.block.shape
-    return np.exp(np.multiply.outer(s, np.arange(bn))), np.exp(
-        np.multiply.outer(s, np.arange(0, bn * jn, bn))
-    )
 
 
 def _reduced(alpha: NDArray, omega: NDArray, data: TapData):
@@ -785,18 +597,8 @@ def tap_laplace(
         If the recording cannot be analysed as a tap (too short, flat, clipped,
         sampled too slowly for the prior's frequencies).
     """
-    if not isinstance(recording, Recording):
-        raise TypeError("recording must be a bayesmuscle.recording.Recording")
     prior = prior or TapPrior()
-    check_tap(recording)
-    if prior.f_hz[1] >= 0.25 * recording.fs_hz:
-        raise InputError(
-            recording.source or "recording",
-            f"sampling rate {recording.fs_hz:.0f} Hz is too low for the prior's "
-            f"frequencies up to {prior.f_hz[1]:.0f} Hz",
-            "sample at least four times faster than the highest frequency",
-        )
-    data = TapData.from_recording(recording)
+    data = tap_window(recording, prior)
     try:
         device = device_parameters(recording, m_probe_kg=m_probe_kg)
     except InputError:
@@ -805,16 +607,19 @@ def tap_laplace(
     return TapLaplace(mode, _laplace_cov(mode, data), data, device, prior)
 
 
-def _initial_factory(mode: NDArray, cov: NDArray, prior: TapPrior):
-    """Walker starts: draws of the Laplace approximation, reflected into the prior box."""
-    chol = np.linalg.cholesky(cov)
-    lb = prior.log_bounds
-
-    def initial(gen: np.random.Generator, n: int) -> NDArray:
-        x = mode + gen.standard_normal((n, 2)) @ chol.T
-        return np.clip(x, lb[0] + 1e-9, lb[1] - 1e-9)
-
-    return initial
+#: Posterior variables beyond mode 1's, summarised in the JSON ``extra`` object when present.
+EXTRA_VARIABLES = (
+    "rho_noise",
+    "f3_hz",
+    "omega_n3_rad_s",
+    "alpha3_per_s",
+    "amplitude3_m_s2",
+    "relaxation_rate_per_s",
+    "relaxation_amplitude_m_s2",
+    "creep_rate_per_s",
+    "creep_amplitude_m_s2",
+)
+_ONE_MODE = TapModel().descriptor
 
 
 class TapResult(NamedTuple):
@@ -825,18 +630,30 @@ class TapResult(NamedTuple):
     idata : arviz.InferenceData
         Groups ``posterior`` (``beta``, ``n``, ``f_hz``, ``omega_n_rad_s``,
         ``alpha_per_s``, ``omega_d_rad_s``, ``b_cos_m_s2``, ``b_sin_m_s2``,
-        ``offset_m_s2``, ``amplitude_m_s2``, ``phase_rad``, ``sigma_m_s2``),
-        ``sample_stats``, ``log_likelihood`` (``acceleration_m_s2`` per window
-        sample, when computed), ``posterior_predictive`` (optional),
-        ``observed_data`` and ``constant_data`` (``time_s``, model time of the window).
+        ``offset_m_s2``, ``amplitude_m_s2``, ``phase_rad``, ``sigma_m_s2``, and those of
+        :data:`EXTRA_VARIABLES` the tap's model has), ``sample_stats``,
+        ``log_likelihood`` (``acceleration_m_s2`` per window sample, when computed),
+        ``posterior_predictive`` (optional), ``observed_data`` and ``constant_data``
+        (``time_s``, model time of the window).
     device : DeviceParameters or None
         Device-style parameters (``None`` if they could not be computed).
     beta, n, f_hz, omega_n_rad_s, alpha_per_s : Summary
-        Posterior summaries (mean, sd, 95 % HDI).
+        Posterior summaries (mean, sd, 95 % HDI) of mode 1.
     diagnostics : Diagnostics
-        Convergence diagnostics of the run.
+        Diagnostics of the draws (importance sampling: the weights' ESS and k-hat;
+        emcee: ESS, R-hat, IAT).
     prior : TapPrior
     source : str or None
+    tap_model : str
+        The tap model chosen (:attr:`~bayesmuscle.inference.tap_family.TapModel.descriptor`).
+    checks : TapChecks or None
+        QC flags with reasons and the residual checks.
+    method : str
+        ``"psis"`` (Laplace corrected by importance sampling) or ``"emcee"``.
+    khat : float
+        Pareto k-hat of the importance weights (``nan`` if not run).
+    models_tried : tuple of (str, float)
+        Models fitted during the selection and their log evidences.
     """
 
     idata: Any
@@ -849,17 +666,32 @@ class TapResult(NamedTuple):
     diagnostics: Diagnostics
     prior: TapPrior
     source: str | None
+    tap_model: str = _ONE_MODE
+    checks: TapChecks | None = None
+    method: str = "emcee"
+    khat: float = math.nan
+    models_tried: tuple[tuple[str, float], ...] = ()
 
     @property
     def converged(self) -> bool:
         """Whether the run met every convergence criterion."""
         return bool(self.diagnostics.converged)
 
+    @property
+    def flags(self) -> tuple[str, ...]:
+        """QC flags of the tap (empty if none)."""
+        return () if self.checks is None else self.checks.flags
+
+    def extra(self) -> dict[str, Summary]:
+        """Summaries of the :data:`EXTRA_VARIABLES` the posterior holds."""
+        post = self.idata.posterior
+        return {k: summarize(np.asarray(post[k])) for k in EXTRA_VARIABLES if k in post}
+
     def to_dict(self) -> dict[str, Any]:
-        """The CLI's JSON object (without ``file``): device, SUMMARYs, diagnostics."""
+        """The CLI's JSON object (without ``file``): device, SUMMARYs, diagnostics, model, QC."""
         keys = ("F_hz", "D", "S_n_per_m", "R_ms", "C")
         dev = self.device._asdict() if self.device is not None else {}
-        return {
+        out: dict[str, Any] = {
             "device": {k: dev.get(k) for k in keys},
             "beta": self.beta.to_dict(),
             "n": self.n.to_dict(),
@@ -869,19 +701,22 @@ class TapResult(NamedTuple):
                 "rhat_max": self.diagnostics.rhat_max,
                 "converged": bool(self.diagnostics.converged),
             },
+            "tap_model": self.tap_model,
+            "posterior_method": {
+                "method": self.method,
+                "khat": None if not math.isfinite(self.khat) else float(self.khat),
+            },
+            "extra": {k: v.to_dict() for k, v in self.extra().items()},
+            "models_tried": [
+                {"tap_model": m, "log_evidence": float(e) if math.isfinite(e) else None}
+                for m, e in self.models_tried
+            ],
         }
-
-
-def _conditional_draws(
-    alpha: NDArray, omega: NDArray, data: TapData, gen: np.random.Generator
-) -> tuple[NDArray, NDArray]:
-    """Exact draws of ``sigma`` and ``b = (b_1, b_2, c)`` given each ``(alpha, omega)``."""
-    cond = tap_conditional(alpha, omega, data)
-    sigma2 = cond.rss / gen.chisquare(cond.dof, size=alpha.shape)
-    chol = np.linalg.cholesky(cond.cov_unscaled)
-    z = gen.standard_normal((*alpha.shape, 3))
-    b = cond.coef + np.sqrt(sigma2)[..., None] * np.einsum("...ij,...j->...i", chol, z)
-    return np.sqrt(sigma2), b
+        if self.checks is not None:
+            chk = self.checks.to_dict()
+            out["qc"] = {"flags": chk.pop("flags"), "reasons": chk.pop("reasons")}
+            out["residual_checks"] = chk
+        return out
 
 
 def _summaries(post) -> dict[str, Summary]:
@@ -901,20 +736,20 @@ def analyze_tap(
     predictive: bool = False,
     rng: RNGLike = None,
     warn: bool = True,
+    method: str = "auto",
+    family: bool = True,
 ) -> TapResult:
-    r"""Sample the posterior of one tap's decrement and frequency (module docstring).
+    r"""The posterior of one tap under its chosen model (module docstring).
 
-    Steps: check the recording (:func:`~bayesmuscle.recording.check_tap`); compute
-    the device-style parameters; find the posterior mode from the device's
-    ``(D, F_peak_hz)`` and ``(D, F_hz)`` and the two best points of a coarse grid
-    over the prior box (spacing 0.01 in ``ln f``), each refined by a vectorised
-    pattern search (so a failing device computation only removes seeds); take the
-    Laplace approximation there (the Fisher information of
-    :func:`~bayesmuscle.bounds.crb_damped_sinusoid`); run
-    :func:`~bayesmuscle.inference.sampling.sample` on :math:`(\ln\beta, \ln f)`
-    with walkers started from it and independence proposals built on it
-    (``moves="independence"``); draw the conditional ``sigma`` and linear
-    coefficients per stored draw; build the InferenceData.
+    Steps: check the recording (:func:`~bayesmuscle.recording.check_tap`); compute the
+    device-style parameters; choose the tap's model from the family by its Laplace
+    evidence (:func:`~bayesmuscle.inference.tap_select.select_model`); run the QC
+    checks (:func:`~bayesmuscle.inference.tap_qc.quality_checks`); draw the nonlinear
+    parameters from the Laplace approximation corrected by Pareto-smoothed importance
+    sampling, falling back to emcee where k-hat or the ESS say so
+    (:func:`~bayesmuscle.inference.tap_posterior.draw_phi`); draw the linear
+    parameters, ``g`` and the noise exactly given each draw; compute the posterior
+    predictive p-value; build the InferenceData.
 
     Parameters
     ----------
@@ -923,7 +758,8 @@ def analyze_tap(
     prior : TapPrior, optional
         Default ``TapPrior()`` (beta in [0.1, 3], f in [6, 60] Hz, log-uniform).
     config : SamplerConfig, optional
-        Default :data:`TAP_SAMPLER_CONFIG`.
+        Default :data:`TAP_SAMPLER_CONFIG` (the emcee fallback; its ``min_ess`` also
+        applies to the importance draws).
     m_probe_kg : float, default 0.039
         Probe mass for the device's stiffness S [kg].
     pointwise : bool, default True
@@ -931,10 +767,14 @@ def analyze_tap(
     predictive : bool, default False
         Store posterior-predictive replicates of the window (``N`` per draw).
     rng : numpy.random.Generator, int or None
-        Source of all randomness (walkers, emcee, conditional draws).
+        Source of all randomness (proposals, resampling, emcee, conditional draws).
     warn : bool, default True
         Issue a :class:`~bayesmuscle.errors.ConvergenceWarning` if not converged
         (the result's ``diagnostics.converged`` is ``False`` either way).
+    method : {"auto", "psis", "emcee"}, default "auto"
+        How the nonlinear parameters are drawn.
+    family : bool, default True
+        Choose the model from the family; ``False``: the one-mode white-noise model.
 
     Returns
     -------
@@ -949,65 +789,55 @@ def analyze_tap(
     prior = prior or TapPrior()
     cfg = config or TAP_SAMPLER_CONFIG
     gen = as_generator(rng)
-    lap = tap_laplace(recording, prior=prior, m_probe_kg=m_probe_kg)
+    data = tap_window(recording, prior)
+    try:
+        device = device_parameters(recording, m_probe_kg=m_probe_kg)
+    except InputError:
+        device = None
+    fprior = FamilyPrior(mode1=prior)
+    selection = select_model(data, fprior, family=family)
+    fit = selection.fit
+    checks = quality_checks(data, fit)
     where = recording.source or "recording"
-    log_prob = tap_log_posterior(lap.data, prior)
-    result = sample(
-        log_prob, _initial_factory(lap.theta, lap.cov, prior), names=SAMPLED_NAMES,
-        config=cfg, vectorize=True, rng=gen, label=f"tap {where}", warn=warn,
-        approximation=(lap.theta, lap.cov), bounds=tuple(prior.log_bounds),
+    result, used, khat = draw_phi(
+        fit, data, fprior, cfg, gen, method=method, label=f"tap {where}", warn=warn
+    )
+    post, internals = posterior_variables(fit.model, result.samples, data, gen)
+    checks = checks._replace(ppp=predictive_p_value(fit.model, internals, data, gen))
+    idata = _build_idata(
+        result, post, internals, fit.model, data, prior, device, gen, pointwise, predictive,
+        {"posterior_method": used, "khat": khat, "checks": checks, "tried": selection.tried},
     )  # fmt: skip
-    device = lap.device
-    idata = _build_idata(result, lap.data, prior, device, gen, pointwise, predictive)
-    summ = _summaries(idata.posterior)
-    return TapResult(idata, device, **summ, diagnostics=result.diagnostics, prior=prior,
-                     source=recording.source)  # fmt: skip
+    return TapResult(
+        idata, device, **_summaries(idata.posterior), diagnostics=result.diagnostics,
+        prior=prior, source=recording.source, tap_model=fit.model.descriptor, checks=checks,
+        method=used, khat=khat, models_tried=selection.tried,
+    )  # fmt: skip
 
 
 def _build_idata(
     result: MCMCResult,
+    post: dict[str, NDArray],
+    internals: dict[str, NDArray],
+    model: TapModel,
     data: TapData,
     prior: TapPrior,
     device: DeviceParameters | None,
     gen: np.random.Generator,
     pointwise: bool,
     predictive: bool,
+    extra: dict[str, Any],
 ):
-    theta = result.samples  # (chains, draws, 2)
-    beta = np.exp(theta[..., 0])
-    f = np.exp(theta[..., 1])
-    alpha = beta * f
-    omega = _TWO_PI * f
-    n = np.asarray(n_from_beta(beta))
-    sigma, b = _conditional_draws(alpha, omega, data, gen)
-    post = {
-        "beta": beta,
-        "n": n,
-        "f_hz": f,
-        "omega_n_rad_s": omega / np.sqrt(1.0 - n * n),
-        "alpha_per_s": alpha,
-        "omega_d_rad_s": omega,
-        "b_cos_m_s2": b[..., 0],
-        "b_sin_m_s2": b[..., 1],
-        "offset_m_s2": b[..., 2],
-        "amplitude_m_s2": np.hypot(b[..., 0], b[..., 1]),
-        "phase_rad": np.arctan2(-b[..., 1], b[..., 0]),
-        "sigma_m_s2": sigma,
-    }
+    shape = result.samples.shape[:2]
     log_lik = pp = None
-    if pointwise or predictive:
-        shape = alpha.shape
-        mu = tap_mean_signal(alpha.ravel(), omega.ravel(), b.reshape(-1, 3), data)
-        sig = sigma.reshape(-1, 1)
-        y = data.acceleration_m_s2
-        if pointwise:
-            resid = (y - mu) / sig
-            ll = -0.5 * resid * resid - np.log(sig) - 0.5 * math.log(_TWO_PI)
-            log_lik = {"acceleration_m_s2": ll.reshape(*shape, data.n)}
-        if predictive:
-            rep = mu + sig * gen.standard_normal(mu.shape)
-            pp = {"acceleration_m_s2": rep.reshape(*shape, data.n)}
-        del mu
+    if pointwise:
+        ll = pointwise_log_likelihood(model, internals, data)
+        log_lik = {"acceleration_m_s2": ll.reshape(*shape, data.n)}
+    if predictive:
+        rep = predictive_draws(model, internals, data, gen)
+        pp = {"acceleration_m_s2": rep.reshape(*shape, data.n)}
+    checks: TapChecks = extra["checks"]
+    khat = extra["khat"]
     attrs = {
         "model": "bayesmuscle.inference.tap",
         "prior": json.dumps(prior.to_dict()),
@@ -1015,7 +845,16 @@ def _build_idata(
         "source": data.source or "",
         "window_start_s": data.t_start_s,
         "dt_s": data.dt_s,
+        "tap_model": model.descriptor,
+        "posterior_method": extra["posterior_method"],
+        "khat": float(khat),
+        "qc": json.dumps(checks.to_dict()),
+        "models_tried": json.dumps(
+            [[m, e if math.isfinite(e) else None] for m, e in extra["tried"]]
+        ),
     }
+    if extra["posterior_method"] == "psis":
+        attrs["inference_library"] = "bayesmuscle.inference.importance (PSIS)"
     return to_inference_data(
         result,
         transform=lambda _samples: post,
@@ -1032,7 +871,8 @@ def _build_idata(
 def save_tap_result(result: TapResult, path: str | os.PathLike[str]) -> Path:
     """Save a :class:`TapResult` as netCDF (:func:`~bayesmuscle.inference.sampling.save_netcdf`).
 
-    The device parameters and the prior travel in the posterior's attributes.
+    The device parameters, the prior, the tap model and the QC travel in the
+    posterior's attributes.
     """
     return save_netcdf(result.idata, path)
 
@@ -1053,7 +893,22 @@ def load_tap_result(path: str | os.PathLike[str]) -> TapResult:
     device = DeviceParameters(**dev) if dev else None
     prior = TapPrior.from_dict(json.loads(attrs["prior"]))
     source = attrs.get("source") or None
+    qc = json.loads(attrs.get("qc", "null"))
+    checks = None
+    if qc is not None:
+        checks = TapChecks(
+            tuple(qc["flags"]), tuple(qc["reasons"]), int(qc["n_positive_peaks"]),
+            float(qc["snr_db"]), float(qc["ljung_box_q"]), float(qc["ljung_box_p"]),
+            int(qc["ljung_box_lags"]), float(qc["max_abs_z"]), qc.get("ppp"),
+        )  # fmt: skip
+    khat = float(attrs.get("khat", math.nan))
+    tried = tuple(
+        (str(m), math.nan if e is None else float(e))
+        for m, e in json.loads(attrs.get("models_tried", "[]"))
+    )
     return TapResult(
         idata, device, **_summaries(idata.posterior), diagnostics=diagnostics_of(idata),
-        prior=prior, source=source,
+        prior=prior, source=source, tap_model=str(attrs.get("tap_model", _ONE_MODE)),
+        checks=checks, method=str(attrs.get("posterior_method", "emcee")),
+        khat=khat, models_tried=tried,
     )  # fmt: skip

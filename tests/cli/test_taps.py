@@ -12,6 +12,11 @@ from bayesmuscle.recording import write_tap_csv
 from bayesmuscle.simulate import simulate_tap
 
 TOP_KEYS = {"file", "device", "beta", "n", "f_hz", "diagnostics"}
+#: Keys added by the tap model family; today's keys stay.
+NEW_KEYS = {"tap_model", "qc", "residual_checks", "posterior_method", "extra", "models_tried"}
+QC_KEYS = {"flags", "reasons"}
+CHECK_KEYS = {"ljung_box_q", "ljung_box_p", "ljung_box_lags", "ppp", "max_abs_z", "snr_db",
+              "n_positive_peaks"}  # fmt: skip
 DEVICE_KEYS = {"F_hz", "D", "S_n_per_m", "R_ms", "C"}
 SUMMARY_KEYS = {"mean", "sd", "hdi95"}
 DIAGNOSTIC_KEYS = {"ess_bulk_min", "rhat_max", "converged"}
@@ -46,7 +51,11 @@ def test_json_contract_and_bad_file_among_good_ones(files, capsys):
     assert set(out[1]) == {"file", "error"}
     assert "acceleration_m_s2" in out[1]["error"]  # names the misspelt column
     for entry, truth in ((out[0], t0), (out[2], t1)):
-        assert set(entry) == TOP_KEYS
+        assert set(entry) == TOP_KEYS | NEW_KEYS
+        assert set(entry["qc"]) == QC_KEYS and entry["qc"]["flags"] == []
+        assert set(entry["residual_checks"]) == CHECK_KEYS
+        assert 0.0 <= entry["residual_checks"]["ppp"] <= 1.0
+        assert entry["tap_model"].startswith("modes=")
         assert set(entry["device"]) == DEVICE_KEYS
         assert set(entry["diagnostics"]) == DIAGNOSTIC_KEYS
         assert isinstance(entry["diagnostics"]["converged"], bool)
@@ -94,3 +103,27 @@ def test_help_has_example(capsys):
         main(["taps", "--help"])
     out = capsys.readouterr().out
     assert "example" in out and "bayesmuscle taps" in out and "posterior" in out
+
+
+def test_plot_writes_a_figure_and_table_shows_model(files, capsys, tmp_path):
+    (f0, _), (f1, _) = files[0]
+    out = tmp_path / "taps.png"
+    status = main(["taps", f0, f1, "--plot", str(out), "--seed", "2"])
+    captured = capsys.readouterr()
+    assert status == 0
+    assert out.is_file() and out.stat().st_size > 10_000
+    assert "model" in captured.out and "QC" in captured.out
+
+
+def test_spoiled_tap_is_flagged_in_the_json(tmp_path, capsys):
+    from bayesmuscle.deviations import Spoil
+
+    rec = simulate_tap(
+        ModeParameters.from_decrement(0.9, 18.0), snr_db=30.0, rng=3,
+        spoil=Spoil("spike_burst", time_s=0.08, amplitude_fraction=0.6),
+    )  # fmt: skip
+    path = str(write_tap_csv(rec, tmp_path / "spiky.csv"))
+    status, out, _ = _run_json(["taps", path, "--json"], capsys)
+    assert status == 0
+    assert "excessive_noise" in out[0]["qc"]["flags"]
+    assert len(out[0]["qc"]["reasons"]) == len(out[0]["qc"]["flags"])

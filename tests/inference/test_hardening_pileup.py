@@ -96,7 +96,7 @@ def test_tap_model_flags_a_decrement_below_its_box():
         res = analyze_tap(rec, config=QUICK, rng=0)
     assert not res.diagnostics.converged
     assert any(
-        "log_beta piles up on its prior's lower bound" in r for r in res.diagnostics.reasons
+        "ln_beta piles up on its prior's lower bound" in r for r in res.diagnostics.reasons
     )
 
 

@@ -6,11 +6,21 @@ read_device_export`) into posteriors with the same models as the raw-signal path
 (:mod:`bayesmuscle.inference.state`):
 
 Conditions
-    Taps are grouped into *conditions*: one subject, site (Object, Location,
-    Side), State and Pattern. Each condition gets a hierarchical posterior of its
-    decrement ``beta`` and damped frequency ``f`` with the tap-to-tap scatter
-    estimated (Student-t, so one odd tap does not dominate), and ``Pi_d`` (its
-    damping ratio, the muscle's ``Pi_d`` when the condition is the relaxed one).
+    Taps are grouped into *conditions* (:data:`CONDITION_KEYS`): one subject, site
+    (Object, Location, Side), State and Pattern, measured on one **date** (the
+    measurement time's calendar date), in one measurement (Measurement ID) by one
+    operator (an Operator/Rater/Examiner column) -- so a later visit is never
+    pooled with an earlier one. Within a condition, a *multiscan* is a run of
+    consecutive rows of the file (a new one starts where the Iteration number
+    repeats), numbered 1, 2, ... in file order (:func:`assign_multiscans`).
+    Each condition gets a hierarchical posterior of its decrement ``beta`` and
+    damped frequency ``f`` with the tap-to-tap scatter estimated (Student-t, so one
+    odd tap does not dominate), and ``Pi_d`` (its damping ratio, the muscle's
+    ``Pi_d`` when the condition is the relaxed one); and, for each of the device's
+    own quantities ``F_hz``, ``S_n_per_m``, ``D``, ``R_ms``, ``C``, the taps' mean,
+    sd and CV % and the Student-t posterior of the condition's true mean
+    (:func:`bayesmuscle.reliability.session.session_value`: normal taps, Jeffreys
+    prior, the export's rounding as a floor of the scatter).
 
 Pairs
     Wherever the user names a *reference* and a *loaded* condition of the same
@@ -21,7 +31,17 @@ Pairs
     two-state model gives ``Pi_d``, ``Pi_T``, ``Pi_T_decrement`` and ``r_alpha``.
     The two conditions' rows of the table then come from that fit (each state's
     mean is free in the ``joint`` model, so this equals a separate fit up to the
-    weak ``r_alpha`` prior).
+    weak ``r_alpha`` prior). The partner is looked for on the same date (and in
+    the same measurement where that is unique). A pair also reports ``delta_F_hz``
+    and ``delta_S_n_per_m`` (loaded minus reference, posterior) and the posterior
+    probabilities ``p_loaded_gt_reference_F_hz`` / ``_S_n_per_m``.
+
+What is left out
+    A condition with fewer than :data:`MIN_TAPS` taps cannot have its tap scatter
+    estimated; it is listed in :attr:`ExportAnalysis.dropped` with the reason, and
+    so is a pair whose condition has too few taps. A pairing the user asked for
+    that matches no pair at all is an error naming the closest names in the file;
+    so is an analysis with nothing left to analyse.
 
 Assumptions (PHYSICS.md section 4)
     D is the one-period logarithmic decrement ``ln(a_1/a_3)`` (the paper's beta);
@@ -32,8 +52,11 @@ Assumptions (PHYSICS.md section 4)
 
 from __future__ import annotations
 
+import difflib
 import math
-from collections.abc import Callable, Sequence
+from collections import defaultdict
+from collections.abc import Callable, Mapping, Sequence
+from types import MappingProxyType
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
@@ -41,7 +64,7 @@ import numpy as np
 from ._parallel import local_pool
 from ._random import RNGLike, as_generator, labelled_seed
 from .errors import InputError
-from .inference.sampling import SamplerConfig, Summary
+from .inference.sampling import SamplerConfig, Summary, summarize
 from .inference.state import (
     MODELS,
     StatePrior,
@@ -52,18 +75,42 @@ from .inference.state import (
 )
 from .model import complexes_from_decrements
 from .recording import read_device_export
+from .reliability.session import DEVICE_QUANTITIES, SessionValue, session_value
 
 __all__ = [
     "CONDITION_KEYS",
+    "DEVICE_QUANTITIES",
+    "MIN_TAPS",
+    "SITE_KEYS",
     "ExportAnalysis",
     "analyze_export",
+    "assign_multiscans",
+    "condition_keys",
     "find_pairs",
     "shared_alpha_check",
 ]
 
-#: Columns that define one condition (one multiscan's worth of taps).
-CONDITION_KEYS = ("subject", "object", "location", "side", "state", "pattern")
+#: Columns that define one condition (module docstring); absent columns count as "".
+CONDITION_KEYS = (
+    "subject",
+    "object",
+    "location",
+    "side",
+    "state",
+    "pattern",
+    "date",
+    "measurement_id",
+    "operator",
+)
+#: The columns of a site of one subject (what a reference/loaded pair shares).
+SITE_KEYS = ("subject", "object", "location", "side")
+#: Taps a condition needs (the tap scatter is estimated).
+MIN_TAPS = 2
 _SUMMARY_COLS = ("mean", "sd", "hdi95_low", "hdi95_high")
+#: Device quantities whose loaded-minus-reference difference a pair reports.
+_PAIR_DELTAS = ("F_hz", "S_n_per_m")
+#: Posterior draws behind a pair's ``delta_*`` summaries and probabilities.
+_PAIR_DRAWS = 20000
 
 
 class ExportAnalysis(NamedTuple):
@@ -72,36 +119,54 @@ class ExportAnalysis(NamedTuple):
     Attributes
     ----------
     conditions : pandas.DataFrame
-        One row per condition: the :data:`CONDITION_KEYS`, ``n_taps``, the raw
-        means ``D_mean`` and ``F_mean`` (the device-style answer), and
-        ``beta_*``, ``f_hz_*``, ``n_*`` (damping ratio) and ``Pi_d_*`` (``mean``,
-        ``sd``, ``hdi95_low``, ``hdi95_high``; ``Pi_d`` only for a relaxed or
-        reference condition, else NaN), ``scatter_n``/``scatter_omega`` (posterior
-        mean tap scatter, log scale), ``converged`` and ``paired`` (whether the row
-        comes from a pair).
+        One row per condition: the :data:`CONDITION_KEYS`, ``n_taps``,
+        ``n_multiscans``, the raw means ``D_mean`` and ``F_mean`` (the device-style
+        answer), and ``beta_*``, ``f_hz_*``, ``n_*`` (damping ratio) and ``Pi_d_*``
+        (``mean``, ``sd``, ``hdi95_low``, ``hdi95_high``; ``Pi_d`` only for a
+        relaxed or reference condition, else NaN), ``scatter_n``/``scatter_omega``
+        (posterior mean tap scatter, log scale), ``converged`` and ``paired``
+        (whether the row comes from a pair); for each device quantity ``Q`` of
+        :data:`DEVICE_QUANTITIES` (NaN where the export lacks it): ``Q_mean``,
+        ``Q_sd``, ``Q_cv_percent`` (of the taps) and ``Q_posterior_mean``,
+        ``Q_posterior_sd``, ``Q_posterior_hdi95_low``, ``Q_posterior_hdi95_high``.
     pairs : pandas.DataFrame
-        One row per reference/loaded pair: subject, site, the two conditions,
-        ``Pi_d_*``, ``Pi_T_*``, ``Pi_T_decrement_*``, ``r_alpha_*``, the device-style
-        ``Pi_T_device`` (mean D of each condition through eq. 20 in exact form) and
-        ``converged``.
+        One row per reference/loaded pair: subject, site, date, measurement and
+        operator of the reference, the two conditions, ``Pi_d_*``, ``Pi_T_*``,
+        ``Pi_T_decrement_*``, ``r_alpha_*``, the device-style ``Pi_T_device``
+        (mean D of each condition through eq. 20 in exact form), ``delta_F_hz_*``,
+        ``delta_S_n_per_m_*``, ``p_loaded_gt_reference_F_hz``,
+        ``p_loaded_gt_reference_S_n_per_m`` and ``converged``.
     model : str
         The two-state model used for the pairs.
     results : dict
         The :class:`~bayesmuscle.inference.state.StateResult` of every fit, keyed by
         condition key tuple (conditions) or ``(reference key, loaded key)`` (pairs).
+    dropped : tuple of dict
+        What was left out and why: ``{"what": "condition" | "pair", "key": {...},
+        "n_taps": .., "reason": ..}``.
+    notes : tuple of str
+        What the user should know (an encoding guessed, dates read day-first,
+        conditions measured on several dates, references without a partner).
+    device : mapping
+        ``{condition key: {quantity: SessionValue}}``.
     """
 
     conditions: Any
     pairs: Any
     model: str
     results: dict
+    dropped: tuple = ()
+    notes: tuple = ()
+    device: Mapping = MappingProxyType({})
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-friendly: ``{"model", "conditions": [...], "pairs": [...]}``."""
+        """JSON-friendly: ``{"model", "conditions", "pairs", "dropped", "notes"}``."""
         return {
             "model": self.model,
             "conditions": _records(self.conditions),
             "pairs": _records(self.pairs),
+            "dropped": [dict(d) for d in self.dropped],
+            "notes": list(self.notes),
         }
 
 
@@ -112,13 +177,105 @@ def _records(df) -> list[dict[str, Any]]:
     return out
 
 
+def condition_keys(df):
+    """``df`` with every :data:`CONDITION_KEYS` column present as text ("" if missing)."""
+    for col in CONDITION_KEYS:
+        if col not in df.columns:
+            df = df.assign(**{col: ""})
+    return df.assign(**{c: df[c].fillna("").astype(str).str.strip() for c in CONDITION_KEYS})
+
+
+def assign_multiscans(df):
+    """Number the multiscans of every condition (a ``multiscan`` column, 1, 2, ...).
+
+    A multiscan is a run of consecutive rows (in file order, the ``row`` column if
+    present) of one condition; a new one starts where the run's Iteration number
+    repeats. A ``multiscan`` column already present is kept.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        A table from :func:`~bayesmuscle.recording.read_device_export` (condition
+        columns as from :func:`condition_keys`).
+
+    Returns
+    -------
+    pandas.DataFrame
+    """
+    if "multiscan" in df.columns:
+        return df
+    order = np.argsort(df["row"].to_numpy(), kind="stable") if "row" in df else range(len(df))
+    keys = list(df[list(CONDITION_KEYS)].itertuples(index=False, name=None))
+    its = df["iteration"].tolist() if "iteration" in df else [None] * len(df)
+    count: dict[tuple, int] = defaultdict(int)
+    out = np.zeros(len(df), dtype=int)
+    prev, seen = None, set()
+    for i in order:
+        key, it = keys[i], its[i]
+        repeated = it is not None and it == it and it in seen  # NaN != NaN
+        if key != prev or repeated:
+            count[key] += 1
+            prev, seen = key, set()
+        seen.add(it)
+        out[i] = count[key]
+    return df.assign(multiscan=out)
+
+
+def _close(value: str, known: Sequence[str]) -> str:
+    """`` (did you mean 'X'?)`` for the closest known name, else ``""``."""
+    lower = {k.lower(): k for k in known}
+    hit = lower.get(value.lower())
+    close = [hit] if hit else difflib.get_close_matches(value, list(known), n=1, cutoff=0.5)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _match_pairs(df, pair_by, reference, loaded):
+    """Pairs, and the reference keys without a partner (module docstring, "Pairs")."""
+    if pair_by not in ("state", "pattern"):
+        raise ValueError("pair_by must be 'state', 'pattern' or None")
+    if not reference or not loaded or reference == loaded:
+        raise InputError(
+            "pairing",
+            "a reference and a different loaded condition are needed",
+            "give --reference and --loaded (e.g. --pair-by pattern --reference Prone "
+            "--loaded Sit.)",
+        )
+    keys = sorted({tuple(k) for k in df[list(CONDITION_KEYS)].itertuples(index=False)})
+    keyset = set(keys)
+    idx = CONDITION_KEYS.index(pair_by)
+    mid = CONDITION_KEYS.index("measurement_id")
+    loose = defaultdict(list)  # the key without its measurement id -> keys
+    for k in keys:
+        loose[(*k[:mid], *k[mid + 1 :])].append(k)
+    pairs, unmatched = [], []
+    for key in keys:
+        value = key[idx]
+        if pair_by == "state":
+            if value != reference:
+                continue
+            partner_value = loaded
+        else:
+            if reference not in value:
+                continue
+            partner_value = value.replace(reference, loaded)
+        partner = (*key[:idx], partner_value, *key[idx + 1 :])
+        if partner not in keyset:
+            near = loose.get((*partner[:mid], *partner[mid + 1 :]), [])
+            partner = near[0] if len(near) == 1 else None
+        if partner is None:
+            unmatched.append(key)
+        else:
+            pairs.append((key, partner))
+    return pairs, unmatched
+
+
 def find_pairs(
     df,
     pair_by: Literal["state", "pattern"] | None,
     reference: str | None,
     loaded: str | None,
 ) -> list[tuple[tuple, tuple]]:
-    """Reference/loaded condition pairs of the same subject and site.
+    """Reference/loaded condition pairs of the same subject, site and date.
 
     Parameters
     ----------
@@ -136,32 +293,35 @@ def find_pairs(
     """
     if pair_by is None:
         return []
-    if pair_by not in ("state", "pattern"):
-        raise ValueError("pair_by must be 'state', 'pattern' or None")
-    if not reference or not loaded or reference == loaded:
-        raise InputError(
-            "pairing",
-            "a reference and a different loaded condition are needed",
-            "give --reference and --loaded (e.g. --pair-by pattern --reference Prone "
-            "--loaded Sit.)",
+    return _match_pairs(condition_keys(df), pair_by, reference, loaded)[0]
+
+
+def _no_pairs(df, pair_by, reference, loaded, unmatched) -> InputError:
+    """The error for a pairing that matches nothing, with the closest names."""
+    col = "State" if pair_by == "state" else "Pattern"
+    values = sorted(set(df[pair_by]))
+    more = f" and {len(values) - 12} more" if len(values) > 12 else ""
+    listed = ", ".join(repr(v) for v in values[:12]) + more
+    if not unmatched:
+        how = "" if pair_by == "state" else " contains"
+        problem = (
+            f"no {col}{how} {reference!r}{_close(reference, values)}; the export's "
+            f"{col}s: {listed}"
         )
-    keys = {tuple(k) for k in df[list(CONDITION_KEYS)].drop_duplicates().itertuples(index=False)}
-    idx = CONDITION_KEYS.index(pair_by)
-    pairs = []
-    for key in sorted(keys):
-        value = key[idx]
-        if pair_by == "state":
-            if value != reference:
-                continue
-            partner_value = loaded
-        else:
-            if reference not in value:
-                continue
-            partner_value = value.replace(reference, loaded)
-        partner = (*key[:idx], partner_value, *key[idx + 1 :])
-        if partner in keys:
-            pairs.append((key, partner))
-    return pairs
+    else:
+        ref = unmatched[0][CONDITION_KEYS.index(pair_by)]
+        want = loaded if pair_by == "state" else ref.replace(reference, loaded)
+        problem = (
+            f"no {col} {want!r} to pair with {ref!r} (the reference with "
+            f"{reference!r} replaced by {loaded!r}){_close(want, values)}; the "
+            f"export's {col}s: {listed}"
+        )
+    return InputError(
+        f"pairing by {pair_by} ({reference!r} -> {loaded!r})",
+        problem,
+        "give --reference and --loaded exactly as the export writes them (case and "
+        "punctuation count)",
+    )
 
 
 def _fit_pair(args) -> StateResult:
@@ -172,6 +332,42 @@ def _fit_pair(args) -> StateResult:
 def _fit_condition(args) -> StateResult:
     taps, prior, config, rng = args
     return analyze_condition(taps, prior=prior, config=config, rng=rng)
+
+
+def _label(key: Sequence[str]) -> str:
+    """A readable name of a condition key (its non-empty fields)."""
+    return " ".join(v for v in key if v)
+
+
+def _key_dict(key: Sequence[str]) -> dict[str, str]:
+    return dict(zip(CONDITION_KEYS, key, strict=True))
+
+
+def _read_notes(df) -> list[str]:
+    notes = []
+    src = df.attrs.get("source", "export")
+    if df.attrs.get("encoding_guessed"):
+        notes.append(
+            f"{src} is not UTF-8: read as {df.attrs['encoding']} (a guess from its "
+            "letters; give --encoding to choose)"
+        )
+    if df.attrs.get("date_order") in ("day-first", "month-first"):
+        notes.append(f"dates of {src} read {df.attrs['date_order']}")
+    return notes
+
+
+def _date_notes(df) -> list[str]:
+    """Conditions (apart from the date) measured on several dates: kept apart, said so."""
+    rest = [k for k in CONDITION_KEYS if k != "date"]
+    dates = df.groupby(rest, sort=True)["date"].agg(lambda s: sorted(set(s)))
+    many = dates[dates.map(len) > 1]
+    if many.empty:
+        return []
+    key, first = many.index[0], many.iloc[0]
+    return [
+        f"{len(many)} condition(s) were measured on several dates and are analysed once "
+        f"per date (e.g. {_label(key)}: {', '.join(d or 'no date' for d in first)})"
+    ]
 
 
 def analyze_export(
@@ -185,6 +381,8 @@ def analyze_export(
     config: SamplerConfig | None = None,
     select: Callable[[Any], Any] | None = None,
     workers: int = 1,
+    encoding: str | None = None,
+    dayfirst: bool | None = None,
     rng: RNGLike = None,
 ) -> ExportAnalysis:
     """Analyse a device export: per-condition posteriors and reference/loaded pairs.
@@ -208,6 +406,8 @@ def analyze_export(
         ``select(df) -> df`` filtering the taps first (e.g. one subject).
     workers : int, default 1
         Processes for the fits (results do not depend on it).
+    encoding, dayfirst : optional
+        How to read the file (:func:`~bayesmuscle.recording.read_device_export`).
     rng : numpy.random.Generator, int or None
         With an int seed, each fit's seed is :func:`~bayesmuscle._random.labelled_seed`
         of it and the fit's condition keys, so a pair's numbers do not depend on which
@@ -216,40 +416,81 @@ def analyze_export(
     Returns
     -------
     ExportAnalysis
+
+    Raises
+    ------
+    InputError
+        A bad file; no taps selected; a pairing that was asked for and matches no
+        pair (with the closest names); nothing left to analyse (every condition
+        with fewer than :data:`MIN_TAPS` taps).
     """
     import pandas as pd
 
     if model not in MODELS:
         raise ValueError(f"model must be one of {', '.join(MODELS)}")
-    df = export if isinstance(export, pd.DataFrame) else read_device_export(export)
+    df = (
+        export
+        if isinstance(export, pd.DataFrame)
+        else read_device_export(export, encoding=encoding, dayfirst=dayfirst)
+    )
+    source = df.attrs.get("source", "export")
+    notes = _read_notes(df)
     if select is not None:
         df = select(df)
-    for col in CONDITION_KEYS:
-        if col not in df.columns:
-            df = df.assign(**{col: ""})
-    df = df.assign(**{c: df[c].fillna("").astype(str) for c in CONDITION_KEYS})
     if len(df) == 0:
-        raise InputError(df.attrs.get("source", "export"), "no taps selected", "check filters")
-    if pair_by is None and reference is None and df["state"].nunique() > 1:
+        raise InputError(source, "no taps selected", "check the filters")
+    df = assign_multiscans(condition_keys(df))
+    notes += _date_notes(df)
+    explicit = pair_by is not None or reference is not None or loaded is not None
+    if not explicit and df["state"].nunique() > 1:
         pair_by, reference = "state", "Relaxed"
-        loaded = loaded or next(s for s in sorted(df["state"].unique()) if s != reference)
-    pairs = find_pairs(df, pair_by, reference, loaded)
+        loaded = next(s for s in sorted(df["state"].unique()) if s != reference)
+    pairs: list = []
+    if pair_by is not None or explicit:
+        pairs, unmatched = _match_pairs(df, pair_by or "state", reference, loaded)
+        if not pairs and explicit:
+            raise _no_pairs(df, pair_by or "state", reference, loaded, unmatched)
+        if not pairs:
+            notes.append(
+                f"no State {reference!r} to pair by state: every condition is "
+                "analysed alone (give --pair-by, --reference and --loaded)"
+            )
+        elif unmatched:
+            notes.append(
+                f"{len(unmatched)} reference condition(s) have no loaded partner on "
+                f"the same date and are analysed alone (e.g. "
+                f"{_label(unmatched[0])})"
+            )
     groups = {tuple(k): g for k, g in df.groupby(list(CONDITION_KEYS), sort=True)}
+    dropped = _too_few(groups, pairs)
+    few = {tuple(d["key"].values()) for d in dropped if d["what"] == "condition"}
+    pairs = [p for p in pairs if p[0] not in few and p[1] not in few]
+    paired = {k for pair in pairs for k in pair}
+    singles = [k for k in groups if k not in paired and k not in few]
+    if not pairs and not singles:
+        raise InputError(
+            source,
+            f"nothing to analyse: every one of the {len(groups)} condition(s) has fewer than "
+            f"{MIN_TAPS} taps (a condition is a subject, site, State, Pattern and date; "
+            f"e.g. {_label(next(iter(groups)))} has {len(next(iter(groups.values())))})",
+            f"export whole multiscans (at least {MIN_TAPS} taps of each condition)",
+        )
+    resolution = df.attrs.get("resolution", {})
+    device = {k: _device_values(g, resolution) for k, g in groups.items() if k not in few}
 
     def taps(key):
         g = groups[key]
         rows = g["row"] if "row" in g else range(len(g))
         return estimates_from_device(g["D"], g["F_hz"], [f"row {r}" for r in rows])
 
-    paired = {k for pair in pairs for k in pair}
-    singles = [k for k in groups if k not in paired and len(groups[k]) >= 2]
     # one seed per fit from the base seed and the fit's names: a pair's numbers do not
     # depend on which other conditions were selected
     base = int(as_generator(rng).integers(2**62)) if not isinstance(rng, int) else rng
-    jobs_p = [(taps(r), taps(t), model, prior, config, labelled_seed(base, "pair", *r, *t))
-              for r, t in pairs]  # fmt: skip
-    jobs_s = [(taps(k), prior, config, labelled_seed(base, "condition", *k))
-              for k in singles]  # fmt: skip
+    jobs_p = [
+        (taps(r), taps(t), model, prior, config, labelled_seed(base, "pair", *r, *t))
+        for r, t in pairs
+    ]
+    jobs_s = [(taps(k), prior, config, labelled_seed(base, "condition", *k)) for k in singles]
     if workers > 1 and len(jobs_p) + len(jobs_s) > 1:
         # fork: the workers start at once with everything imported (spawn would import
         # the stack anew in each); BLAS is limited to one thread as in batches
@@ -263,18 +504,78 @@ def analyze_export(
     cond_rows, pair_rows = [], []
     for (ref, load), res in zip(pairs, res_p, strict=True):
         results[(ref, load)] = res
-        pair_rows.append(_pair_row(ref, load, res, groups))
+        pair_rows.append(
+            _pair_row(
+                ref, load, res, groups, device, labelled_seed(base, "device pair", *ref, *load)
+            )
+        )
         for key, (b, f) in ((ref, ("beta_0", "f_0")), (load, ("beta", "f"))):
             if key not in results:
                 results[key] = res
-                cond_rows.append(_condition_row(key, groups[key], res, b, f, key == ref))
+                cond_rows.append(
+                    _condition_row(key, groups[key], res, b, f, key == ref, device[key])
+                )
     for key, res in zip(singles, res_s, strict=True):
         results[key] = res
-        cond_rows.append(_condition_row(key, groups[key], res, "beta_0", "f_0", False))
+        cond_rows.append(
+            _condition_row(key, groups[key], res, "beta_0", "f_0", False, device[key])
+        )
     conditions = pd.DataFrame(cond_rows)
     if len(conditions):
         conditions = conditions.sort_values(list(CONDITION_KEYS)).reset_index(drop=True)
-    return ExportAnalysis(conditions, pd.DataFrame(pair_rows), model, results)
+    if dropped:
+        notes.append(
+            f"{len(dropped)} condition(s) or pair(s) left out (fewer than {MIN_TAPS} "
+            f"taps): see 'dropped'"
+        )
+    return ExportAnalysis(
+        conditions,
+        pd.DataFrame(pair_rows),
+        model,
+        results,
+        tuple(dropped),
+        tuple(notes),
+        MappingProxyType(device),
+    )
+
+
+def _too_few(groups: Mapping[tuple, Any], pairs: Sequence[tuple]) -> list[dict[str, Any]]:
+    """The conditions (and pairs) with fewer than MIN_TAPS taps, with the reason."""
+    out = []
+    for key, g in groups.items():
+        if len(g) < MIN_TAPS:
+            out.append(
+                {
+                    "what": "condition",
+                    "key": _key_dict(key),
+                    "n_taps": len(g),
+                    "reason": f"{len(g)} tap(s): at least {MIN_TAPS} are needed to "
+                    "estimate the tap scatter",
+                }
+            )
+    for ref, load in pairs:
+        short = [k for k in (ref, load) if len(groups[k]) < MIN_TAPS]
+        if short:
+            out.append(
+                {
+                    "what": "pair",
+                    "key": _key_dict(ref),
+                    "loaded": _key_dict(load),
+                    "n_taps": [len(groups[ref]), len(groups[load])],
+                    "reason": f"its {'reference' if short[0] == ref else 'loaded'} "
+                    f"condition has fewer than {MIN_TAPS} taps",
+                }
+            )
+    return out
+
+
+def _device_values(g, resolution: Mapping[str, float]) -> dict[str, SessionValue]:
+    """The :class:`SessionValue` of each device quantity the export has."""
+    return {
+        q: session_value(q, g[q], g["multiscan"], resolution=resolution.get(q))
+        for q in DEVICE_QUANTITIES
+        if q in g.columns
+    }
 
 
 def shared_alpha_check(pairs) -> dict[str, Any]:
@@ -312,10 +613,35 @@ def _summary_cols(prefix: str, s: Summary) -> dict[str, float]:
     return dict(zip([f"{prefix}_{c}" for c in _SUMMARY_COLS], s, strict=True))
 
 
-def _condition_row(key, g, res: StateResult, beta: str, f: str, is_ref: bool) -> dict:
-    row = dict(zip(CONDITION_KEYS, key, strict=True))
+_NAN_SUMMARY = Summary(math.nan, math.nan, math.nan, math.nan)
+
+
+def _device_cols(values: Mapping[str, SessionValue]) -> dict[str, float]:
+    row: dict[str, float] = {}
+    for q in DEVICE_QUANTITIES:
+        v = values.get(q)
+        row.update(
+            {
+                f"{q}_mean": v.mean if v else math.nan,
+                f"{q}_sd": v.sd if v else math.nan,
+                f"{q}_cv_percent": v.cv_percent if v else math.nan,
+            }
+        )
+        row.update(_summary_cols(f"{q}_posterior", v.posterior if v else _NAN_SUMMARY))
+    return row
+
+
+def _condition_row(
+    key, g, res: StateResult, beta: str, f: str, is_ref: bool, device: Mapping[str, SessionValue]
+) -> dict:
+    row: dict[str, Any] = dict(zip(CONDITION_KEYS, key, strict=True))
     row.update(
-        {"n_taps": len(g), "D_mean": float(g["D"].mean()), "F_mean": float(g["F_hz"].mean())}
+        {
+            "n_taps": len(g),
+            "n_multiscans": int(g["multiscan"].nunique()),
+            "D_mean": float(g["D"].mean()),
+            "F_mean": float(g["F_hz"].mean()),
+        }
     )
     s = res.summaries
     row.update(_summary_cols("beta", s[beta]))
@@ -326,8 +652,7 @@ def _condition_row(key, g, res: StateResult, beta: str, f: str, is_ref: bool) ->
     relaxed = is_ref or (
         res.model == "single" and str(key[CONDITION_KEYS.index("state")]).lower() == "relaxed"
     )
-    nan = Summary(math.nan, math.nan, math.nan, math.nan)
-    row.update(_summary_cols("Pi_d", n if relaxed else nan))
+    row.update(_summary_cols("Pi_d", n if relaxed else _NAN_SUMMARY))
     post = res.idata.posterior
     suffix = "relaxed" if beta == "beta_0" else "tensed"
     row["scatter_n"] = float(post[f"sigma_n_{suffix}"].mean())
@@ -335,17 +660,20 @@ def _condition_row(key, g, res: StateResult, beta: str, f: str, is_ref: bool) ->
     row["converged"] = bool(res.converged)
     row["paired"] = res.model != "single"
     row["role"] = "reference" if is_ref else ("loaded" if res.model != "single" else "")
+    row.update(_device_cols(device))
     return row
 
 
-def _pair_row(ref: Sequence, load: Sequence, res: StateResult, groups) -> dict:
-    row = {k: v for k, v in zip(CONDITION_KEYS, ref, strict=True) if k not in ("state", "pattern")}
+def _pair_row(ref: Sequence, load: Sequence, res: StateResult, groups, device, seed) -> dict:
+    k = _key_dict(ref)
+    row: dict[str, Any] = {c: k[c] for c in (*SITE_KEYS, "date", "measurement_id", "operator")}
+    lk = _key_dict(load)
     row.update(
         {
-            "reference_state": ref[4],
-            "reference_pattern": ref[5],
-            "loaded_state": load[4],
-            "loaded_pattern": load[5],
+            "reference_state": k["state"],
+            "reference_pattern": k["pattern"],
+            "loaded_state": lk["state"],
+            "loaded_pattern": lk["pattern"],
             "n_taps_reference": len(groups[tuple(ref)]),
             "n_taps_loaded": len(groups[tuple(load)]),
         }
@@ -355,5 +683,15 @@ def _pair_row(ref: Sequence, load: Sequence, res: StateResult, groups) -> dict:
     d0 = float(groups[tuple(ref)]["D"].mean())
     d1 = float(groups[tuple(load)]["D"].mean())
     row["Pi_T_device"] = float(complexes_from_decrements(d0, d1)[1])
+    gens = as_generator(seed).spawn(2 * len(_PAIR_DELTAS))
+    for i, q in enumerate(_PAIR_DELTAS):
+        a, b = device[tuple(ref)].get(q), device[tuple(load)].get(q)
+        if a is None or b is None or not (a.dof > 0 and b.dof > 0):
+            row.update(_summary_cols(f"delta_{q}", _NAN_SUMMARY))
+            row[f"p_loaded_gt_reference_{q}"] = math.nan
+            continue
+        diff = b.draws(_PAIR_DRAWS, gens[2 * i + 1]) - a.draws(_PAIR_DRAWS, gens[2 * i])
+        row.update(_summary_cols(f"delta_{q}", summarize(diff)))
+        row[f"p_loaded_gt_reference_{q}"] = float(np.mean(diff > 0))
     row["converged"] = bool(res.converged)
     return row

@@ -40,7 +40,10 @@ __all__ = [
     "DEFAULT_FS_HZ",
     "DEFAULT_TAP_DURATION_S",
     "EXPORT_COLUMNS",
+    "EXPORT_RANGES",
+    "MAX_DECREMENT",
     "MAX_FREQUENCY_HZ",
+    "MIN_DECREMENT",
     "MIN_FREQUENCY_HZ",
     "SAMPLING_TOLERANCE",
     "TAP_CSV_HEADER",
@@ -508,58 +511,147 @@ EXPORT_COLUMNS: dict[str, str] = {
     "Relaxation": "R_ms",
     "Creep": "C",
     "Taptime": "tap_time_ms",
+    "Operator": "operator",
+    "Rater": "operator",
+    "Examiner": "operator",
+    "Assessor": "operator",
+    "Tester": "operator",
 }
 _EXPORT_REQUIRED = ("Subject", "Frequency", "Decrement")
 _EXPORT_NUMERIC = ("Frequency", "Stiffness", "Decrement", "Relaxation", "Creep", "Taptime")
+#: Lowest and highest logarithmic decrement D the analyses admit (dimensionless): the
+#: tap path's prior box of beta (``inference.tap.TapPrior``).
+MIN_DECREMENT = 0.1
+MAX_DECREMENT = 3.0
+#: Admitted range of each numeric export column (open at 0). F and D: the tap path's
+#: ranges; S, R and C: wide physical bounds that catch unit and separator mistakes
+#: (a factor of 1000) without touching real data (relaxed adults: S 220-380 N/m,
+#: tendons up to about 1500 N/m, R 14-30 ms, C 1-2; PHYSICS.md section 4).
+EXPORT_RANGES: dict[str, tuple[float, float, str]] = {
+    "Frequency": (MIN_FREQUENCY_HZ, MAX_FREQUENCY_HZ, "Hz"),
+    "Decrement": (MIN_DECREMENT, MAX_DECREMENT, ""),
+    "Stiffness": (10.0, 10000.0, "N/m"),
+    "Relaxation": (1.0, 500.0, "ms"),
+    "Creep": (0.05, 20.0, ""),
+    "Taptime": (1.0, 100.0, "ms"),
+}
 
 
-def read_device_export(path: str | os.PathLike[str]):
+def _export_bytes(path: str | os.PathLike[str]) -> bytes:
+    """The bytes of an export file, read once, with clear errors for what is not one."""
+    p = Path(path)
+    what = "a device export CSV"
+    if not p.exists():
+        raise InputError(str(p), "no such file", f"check the path of {what}")
+    if p.is_dir():
+        raise InputError(str(p), "is a directory, not a file", f"give the path of {what}")
+    if not p.is_file():
+        raise InputError(
+            str(p), "is not a regular file (a pipe or device)", f"save {what} to a file first"
+        )
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise InputError(str(p), f"cannot be read ({exc.strerror})", "check permissions") from exc
+    if not raw.strip():
+        raise InputError(str(p), "the file is empty", f"give {what} with a header and data")
+    if b"\x00" in raw[:65536] and not raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise InputError(
+            str(p), "is not a text file (it contains binary data)", f"give {what} as CSV text"
+        )
+    return raw
+
+
+def _delimiter(first: str) -> str:
+    counts = {d: first.count(d) for d in (";", "\t", ",")}
+    return max(counts, key=lambda d: (counts[d], d == ","))
+
+
+def _check_range(name: str, value: float, cell: str, where: str) -> None:
+    lo, hi, unit = EXPORT_RANGES[name]
+    if lo <= value <= hi:
+        return
+    u = f" {unit}" if unit else ""
+    hint = ""
+    decimals = cell.replace(",", ".").split(".")
+    if value < lo and len(decimals) == 2 and len(decimals[1]) == 3:
+        hint = " (a thousands separator read as a decimal mark?)"
+    raise InputError(
+        where,
+        f"{name} {cell!r} is outside the admitted range {lo:g}-{hi:g}{u}{hint}",
+        "check the export's units and separators, or remove the rejected tap",
+    )
+
+
+def read_device_export(
+    path: str | os.PathLike[str],
+    *,
+    encoding: str | None = None,
+    dayfirst: bool | None = None,
+):
     """Read a myotonometer's per-tap export into a tidy table, one row per tap.
 
     Parameters
     ----------
     path : str or path-like
-        The export CSV: comma- or semicolon-separated (detected from the header),
-        decimal point or decimal comma (``"25,7"`` quoted in comma files, bare in
-        semicolon files).
+        The export CSV: comma-, semicolon- or tab-separated (detected from the
+        header), decimal point or decimal comma (``"25,7"`` quoted in comma files,
+        bare in semicolon files); one decimal mark per file.
+    encoding : str, optional
+        The file's text encoding (e.g. ``"windows-1251"``). Default: a byte-order
+        mark, else UTF-8, else a guess among Windows-1252 and Windows-1251 from the
+        shape of the words, reported in ``attrs`` (:func:`bayesmuscle.textio.
+        decode_text`); text that no encoding reads cleanly is refused.
+    dayfirst : bool, optional
+        How to read dates such as ``09/03/2026`` when no date of the file settles it
+        (``True``: 9 March). ISO dates (``2026-03-09``) are always year-month-day
+        (:func:`bayesmuscle.textio.parse_dates`).
 
     Returns
     -------
     pandas.DataFrame
         Columns renamed per :data:`EXPORT_COLUMNS` (``F_hz`` the damped frequency
         [Hz], ``S_n_per_m`` stiffness [N/m], ``D`` the one-period logarithmic
-        decrement, ``R_ms`` relaxation time [ms], ``C`` creep, ``tap_time_ms``),
-        ``measurement_time`` parsed day-first, other columns kept as text with
-        snake_case names, plus ``row`` (the 1-based line in the file).
+        decrement, ``R_ms`` relaxation time [ms], ``C`` creep, ``tap_time_ms``;
+        an Operator/Rater/Examiner column as ``operator``), ``measurement_time``
+        parsed (naive datetimes) with ``date`` its ISO date (``"2026-03-09"``, empty
+        if none), other columns kept as NFC-normalised text with snake_case names,
+        plus ``row`` (the 1-based line in the file). ``attrs`` holds ``source``,
+        ``sha256`` (of the bytes read), ``encoding``, ``encoding_guessed``,
+        ``date_order`` (``"iso"``, ``"day-first"``, ``"month-first"`` or ``""``),
+        ``decimal_mark`` and ``resolution`` (the smallest step written of each
+        numeric column, e.g. ``{"F_hz": 0.1, "D": 0.01}``).
 
     Raises
     ------
     InputError
-        Missing required columns (Subject, Frequency, Decrement), an empty or
-        binary file, or a non-numeric / non-positive F or D (with its line).
+        Missing required columns (Subject, Frequency, Decrement), a column given
+        twice, an empty, binary or undecodable file, a row with the wrong number of
+        fields, a non-numeric or non-positive F or D, a value outside
+        :data:`EXPORT_RANGES` (F 6-60 Hz and D 0.1-3 as on the tap path), mixed
+        decimal marks, dates that are not dates or whose day/month order is
+        ambiguous (with the line).
     """
+    import hashlib
+
     import pandas as pd
 
+    from .textio import decimal_mark, decode_text, parse_dates
+
     where = str(path)
-    text = read_text(path, "a device export CSV")
-    first = text.splitlines()[0]
-    delimiter = ";" if first.count(";") > first.count(",") else ","
+    raw = _export_bytes(path)
+    decoded = decode_text(raw, where, encoding)
+    text = decoded.text
+    delimiter = _delimiter(text.splitlines()[0])
     reader = csv.reader(io.StringIO(text), delimiter=delimiter)
     try:
-        header = [h.strip() for h in next(reader)]
-    except StopIteration:  # pragma: no cover - read_text rejects empty files
+        header = [h.strip() or f"column {i}" for i, h in enumerate(next(reader), start=1)]
+    except StopIteration:  # pragma: no cover - _export_bytes rejects empty files
         raise InputError(where, "the file is empty", "give a device export") from None
-    missing = [c for c in _EXPORT_REQUIRED if c not in header]
-    if missing:
-        close = {m: difflib.get_close_matches(m, header, n=1, cutoff=0.6) for m in missing}
-        hint = "; ".join(f"{m} (found {c[0]!r}?)" if c else m for m, c in close.items())
-        raise InputError(
-            where,
-            f"missing column(s) {hint}",
-            "export the per-tap table with Subject, Frequency and Decrement columns",
-        )
+    _check_header(header, where)
     records = []
-    for lineno, row in enumerate(reader, start=2):
+    for row in reader:
+        lineno = reader.line_num
         if not any(cell.strip() for cell in row):
             continue
         if len(row) != len(header):
@@ -571,34 +663,78 @@ def read_device_export(path: str | os.PathLike[str]):
         records.append((lineno, row))
     if not records:
         raise InputError(where, "the export has a header but no taps", "export the taps again")
+    numeric = [i for i, name in enumerate(header) if name in _EXPORT_NUMERIC]
+    mark = decimal_mark([(ln, header[i], row[i]) for ln, row in records for i in numeric], where)
     columns: dict[str, list[Any]] = {name: [] for name in header}
     columns["row"] = []
+    decimals = dict.fromkeys((header[i] for i in numeric), 0)
     for lineno, row in records:
         columns["row"].append(lineno)
         for name, cell in zip(header, row, strict=True):
             cell = cell.strip()
-            if name in _EXPORT_NUMERIC:
-                value = math.nan if cell == "" else parse_float(cell, where, lineno, name)
-                if name in ("Frequency", "Decrement") and not value > 0:
-                    raise InputError(
-                        f"{where} line {lineno}",
-                        f"{name} must be a positive number, got {cell!r}",
-                        "remove the rejected tap from the export",
-                    )
-                columns[name].append(value)
-            else:
+            if name not in _EXPORT_NUMERIC:
                 columns[name].append(cell)
+                continue
+            value = math.nan if cell == "" else parse_float(cell, where, lineno, name)
+            if name in ("Frequency", "Decrement") and not value > 0:
+                raise InputError(
+                    f"{where} line {lineno}",
+                    f"{name} must be a positive number, got {cell!r}",
+                    "remove the rejected tap from the export",
+                )
+            if cell:
+                _check_range(name, value, cell, f"{where} line {lineno}")
+                if mark in cell:
+                    decimals[name] = max(decimals[name], len(cell.split(mark)[-1]))
+            columns[name].append(value)
     df = pd.DataFrame(columns)
-    rename = {c: EXPORT_COLUMNS.get(c, _snake(c)) for c in header}
-    df = df.rename(columns=rename)
+    df = df.rename(columns={c: EXPORT_COLUMNS.get(c, _snake(c)) for c in header})
+    date_order = ""
     if "measurement_time" in df:
-        df["measurement_time"] = pd.to_datetime(
-            df["measurement_time"], dayfirst=True, errors="coerce"
-        )
+        col = next(c for c in header if EXPORT_COLUMNS.get(c) == "measurement_time")
+        cells, lines = list(df["measurement_time"]), list(df["row"])
+        times, date_order = parse_dates(cells, lines, where, col, dayfirst)
+        df["measurement_time"] = pd.to_datetime(pd.Series(times, dtype=object), errors="raise")
+        df["date"] = [t.date().isoformat() if t is not None else "" for t in times]
+    else:
+        df["date"] = ""
     if "iteration" in df:
         df["iteration"] = pd.to_numeric(df["iteration"], errors="coerce")
-    df.attrs["source"] = where
+    df.attrs.update(
+        source=where,
+        sha256=hashlib.sha256(raw).hexdigest(),
+        encoding=decoded.encoding,
+        encoding_guessed=decoded.guessed,
+        date_order=date_order,
+        decimal_mark=mark,
+        resolution={EXPORT_COLUMNS[c]: 10.0**-n for c, n in decimals.items()},
+    )
     return df
+
+
+def _check_header(header: list[str], where: str) -> None:
+    """Required columns present, and no column (or canonical name) given twice."""
+    missing = [c for c in _EXPORT_REQUIRED if c not in header]
+    if missing:
+        close = {m: difflib.get_close_matches(m, header, n=1, cutoff=0.6) for m in missing}
+        hint = "; ".join(f"{m} (found {c[0]!r}?)" if c else m for m, c in close.items())
+        raise InputError(
+            where,
+            f"missing column(s) {hint}",
+            "export the per-tap table with Subject, Frequency and Decrement columns",
+        )
+    seen: dict[str, int] = {}
+    for i, name in enumerate(header, start=1):
+        canonical = EXPORT_COLUMNS.get(name, _snake(name))
+        if canonical in seen:
+            first = header[seen[canonical] - 1]
+            same = "appears twice" if first == name else f"and {first!r} are the same column"
+            raise InputError(
+                where,
+                f"column {name!r} {same} (columns {seen[canonical]} and {i} of the header)",
+                "export each column once (remove or rename the duplicate)",
+            )
+        seen[canonical] = i
 
 
 def _snake(name: str) -> str:

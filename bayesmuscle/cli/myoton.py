@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import difflib
 import shlex
+import sys
+from datetime import date
 from pathlib import Path
 
 from ..errors import InputError
@@ -13,16 +16,102 @@ from ..recording import atomic_write_text
 from ._common import add_json, add_seed, example, format_table, print_json
 
 
+def add_read_options(p: argparse.ArgumentParser) -> None:
+    """``--encoding`` and ``--dayfirst/--monthfirst`` (how to read a device export)."""
+    p.add_argument(
+        "--encoding",
+        metavar="NAME",
+        help="the export's text encoding, e.g. windows-1251 (default: UTF-8, else a "
+        "reported guess)",
+    )
+    order = p.add_mutually_exclusive_group()
+    order.add_argument(
+        "--dayfirst",
+        dest="dayfirst",
+        action="store_const",
+        const=True,
+        default=None,
+        help="read dates such as 09/03/2026 as 9 March (needed only when no date of the "
+        "file settles it; ISO dates are always year-month-day)",
+    )
+    order.add_argument(
+        "--monthfirst",
+        dest="dayfirst",
+        action="store_const",
+        const=False,
+        help="read dates such as 09/03/2026 as 3 September",
+    )
+
+
+def _iso_dates(values: list[str]) -> list[str]:
+    out = []
+    for v in values:
+        try:
+            out.append(date.fromisoformat(v.strip()).isoformat())
+        except ValueError:
+            raise InputError(
+                "--date", f"{v!r} is not a date YYYY-MM-DD", "give e.g. 2026-03-09"
+            ) from None
+    return out
+
+
+def export_filter(args: argparse.Namespace):
+    """``select(df)`` keeping the ``--subject``, ``--object`` and ``--date`` asked for.
+
+    A value the export does not have is an error naming the values it has (with the
+    closest one), so a typo never yields an empty analysis.
+    """
+    dates = _iso_dates(args.date) if getattr(args, "date", None) else None
+
+    def select(df):
+        for option, column, wanted in (
+            ("--subject", "subject", args.subject),
+            ("--object", "object", getattr(args, "object", None)),
+            ("--date", "date", dates),
+        ):
+            if not wanted:
+                continue
+            have = sorted({str(v) for v in df[column]}) if column in df else []
+            for w in wanted:
+                if w not in have:
+                    close = difflib.get_close_matches(w, have, n=1, cutoff=0.5)
+                    hint = f" (did you mean {close[0]!r}?)" if close else ""
+                    more = f" and {len(have) - 12} more" if len(have) > 12 else ""
+                    listed = ", ".join(have[:12]) + more
+                    raise InputError(
+                        option,
+                        f"the export has no {column} {w!r}{hint}; it has: {listed or 'none'}",
+                        f"give {option} as the export writes it",
+                    )
+            df = df[df[column].astype(str).isin(wanted)]
+        return df
+
+    return select
+
+
+def print_notes(notes, dropped=()) -> None:
+    """What the user should know, on stderr (``note: ...``)."""
+    for note in notes:
+        print(f"note: {note}", file=sys.stderr)
+    for d in list(dropped)[:10]:
+        key = " ".join(v for v in d["key"].values() if v)
+        print(f"note: left out {d['what']} {key}: {d['reason']}", file=sys.stderr)
+    if len(dropped) > 10:
+        print(f"note: ... and {len(dropped) - 10} more left out", file=sys.stderr)
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``myoton`` subcommand."""
     p = sub.add_parser(
         "myoton",
         help="analyse a device export (per-tap F and D): per-condition and paired posteriors",
         description="Hierarchical posteriors of the decrement and frequency of every "
-        "condition (subject, site, State, Pattern) of a myotonometer export, with the "
-        "tap scatter estimated, and Pi_d, Pi_T, Pi_T_decrement and r_alpha for every "
-        "reference/loaded pair of the same site. Assumes D is the one-period "
-        "logarithmic decrement and F the damped frequency.",
+        "condition (subject, site, State, Pattern, date) of a myotonometer export, with "
+        "the tap scatter estimated; the mean, sd, CV and posterior of the device's own F, "
+        "S, D, R and C; and Pi_d, Pi_T, Pi_T_decrement, r_alpha, dF and dS for every "
+        "reference/loaded pair of the same site and date. Assumes D is the one-period "
+        "logarithmic decrement and F the damped frequency. What is left out (conditions "
+        "with one tap) is said on stderr.",
         epilog=example(
             "bayesmuscle myoton data/myoton_export_anon.csv --pair-by pattern "
             "--reference Prone --loaded Sit. --subject S01 --json"
@@ -47,6 +136,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--subject", nargs="+", metavar="S", help="analyse only these subjects")
     p.add_argument("--object", nargs="+", metavar="O", help="analyse only these Objects")
+    p.add_argument(
+        "--date",
+        nargs="+",
+        metavar="YYYY-MM-DD",
+        help="analyse only the taps measured on these dates",
+    )
+    add_read_options(p)
     p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     p.add_argument("--csv", metavar="PREFIX", help="also write PREFIX_conditions.csv/_pairs.csv")
     p.add_argument(
@@ -69,23 +165,19 @@ def run(args: argparse.Namespace) -> int:
 
         store_info(args.db)  # a missing or bad store fails before the analysis
 
-    def select(df):
-        if args.subject:
-            df = df[df["subject"].isin(args.subject)]
-        if args.object:
-            df = df[df["object"].isin(args.object)]
-        return df
-
     result = analyze_export(
         args.export,
         pair_by=args.pair_by,
         reference=args.reference,
         loaded=args.loaded,
         model=args.model,
-        select=select,
+        select=export_filter(args),
         workers=args.workers,
+        encoding=args.encoding,
+        dayfirst=args.dayfirst,
         rng=args.seed,
     )
+    print_notes(result.notes, result.dropped)
     check = shared_alpha_check(result.pairs)
     if args.csv:
         prefix = Path(args.csv)
@@ -112,16 +204,18 @@ def run(args: argparse.Namespace) -> int:
             r.object,
             r.side,
             r.pattern or r.state,
+            r.date or "-",
             r.n_taps,
             r.D_mean,
             f"{r.beta_mean:.3f} [{r.beta_hdi95_low:.3f}, {r.beta_hdi95_high:.3f}]",
             r.F_mean,
             f"{r.f_hz_mean:.2f} [{r.f_hz_hdi95_low:.2f}, {r.f_hz_hdi95_high:.2f}]",
+            r.S_n_per_m_mean,
             r.scatter_n,
         )
         for r in c.itertuples()
     ]
-    print("Conditions (posterior mean [95 % HDI]; D and F: the device's averages)")
+    print("Conditions (posterior mean [95 % HDI]; D, F and S: the device's averages)")
     print(
         format_table(
             rows,
@@ -130,11 +224,13 @@ def run(args: argparse.Namespace) -> int:
                 "object",
                 "side",
                 "condition",
+                "date",
                 "taps",
                 "D",
                 "beta",
                 "F",
                 "f_hz",
+                "S",
                 "scatter_n",
             ],
         )
@@ -145,12 +241,15 @@ def run(args: argparse.Namespace) -> int:
             (
                 r.subject,
                 r.side,
+                r.date or "-",
                 f"{r.reference_pattern or r.reference_state} -> "
                 f"{r.loaded_pattern or r.loaded_state}",
                 f"{r.Pi_T_mean:.2f} [{r.Pi_T_hdi95_low:.2f}, {r.Pi_T_hdi95_high:.2f}]",
                 f"{r.Pi_T_decrement_mean:.2f}",
                 f"{r.r_alpha_mean:.2f}",
                 r.Pi_T_device,
+                f"{r.delta_F_hz_mean:+.2f}",
+                f"{r.p_loaded_gt_reference_F_hz:.3f}",
                 "yes" if r.converged else "NO",
             )
             for r in p.itertuples()
@@ -162,11 +261,14 @@ def run(args: argparse.Namespace) -> int:
                 [
                     "subject",
                     "side",
+                    "date",
                     "pair",
                     "Pi_T",
                     "Pi_T_dec",
                     "r_alpha",
                     "Pi_T_device",
+                    "dF_hz",
+                    "P(F up)",
                     "converged",
                 ],
             )

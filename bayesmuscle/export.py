@@ -383,6 +383,7 @@ def analyze_export(
     workers: int = 1,
     encoding: str | None = None,
     dayfirst: bool | None = None,
+    singles: bool = True,
     rng: RNGLike = None,
 ) -> ExportAnalysis:
     """Analyse a device export: per-condition posteriors and reference/loaded pairs.
@@ -408,6 +409,8 @@ def analyze_export(
         Processes for the fits (results do not depend on it).
     encoding, dayfirst : optional
         How to read the file (:func:`~bayesmuscle.recording.read_device_export`).
+    singles : bool, default True
+        Also fit the conditions without a pair (``False``: only the pairs).
     rng : numpy.random.Generator, int or None
         With an int seed, each fit's seed is :func:`~bayesmuscle._random.labelled_seed`
         of it and the fit's condition keys, so a pair's numbers do not depend on which
@@ -466,8 +469,8 @@ def analyze_export(
     few = {tuple(d["key"].values()) for d in dropped if d["what"] == "condition"}
     pairs = [p for p in pairs if p[0] not in few and p[1] not in few]
     paired = {k for pair in pairs for k in pair}
-    singles = [k for k in groups if k not in paired and k not in few]
-    if not pairs and not singles:
+    singles_ = [k for k in groups if k not in paired and k not in few]
+    if not pairs and not singles_:
         raise InputError(
             source,
             f"nothing to analyse: every one of the {len(groups)} condition(s) has fewer than "
@@ -490,7 +493,8 @@ def analyze_export(
         (taps(r), taps(t), model, prior, config, labelled_seed(base, "pair", *r, *t))
         for r, t in pairs
     ]
-    jobs_s = [(taps(k), prior, config, labelled_seed(base, "condition", *k)) for k in singles]
+    singles_ = singles_ if singles else []
+    jobs_s = [(taps(k), prior, config, labelled_seed(base, "condition", *k)) for k in singles_]
     if workers > 1 and len(jobs_p) + len(jobs_s) > 1:
         # fork: the workers start at once with everything imported (spawn would import
         # the stack anew in each); BLAS is limited to one thread as in batches
@@ -515,7 +519,7 @@ def analyze_export(
                 cond_rows.append(
                     _condition_row(key, groups[key], res, b, f, key == ref, device[key])
                 )
-    for key, res in zip(singles, res_s, strict=True):
+    for key, res in zip(singles_, res_s, strict=True):
         results[key] = res
         cond_rows.append(
             _condition_row(key, groups[key], res, "beta_0", "f_0", False, device[key])

@@ -25,6 +25,7 @@ COMMANDS = (
     "state",
     "fatigue",
     "myoton",
+    "reliability",
     "db",
     "batch",
 )

@@ -43,7 +43,7 @@ from .._random import RNGLike, as_generator
 from ..errors import InputError
 from ..export import SITE_KEYS, assign_multiscans, condition_keys
 from ..inference.sampling import Summary
-from .session import DEFAULT_RESOLUTION, DEVICE_QUANTITIES, session_value
+from .session import DEFAULT_RESOLUTION, DEVICE_QUANTITIES
 from .variance import VarianceComponents, variance_components
 
 __all__ = [
@@ -187,46 +187,73 @@ def _site_labels(df) -> dict[tuple, str]:
 
 
 def _visit_sessions(df, resolution, quantities):
-    """One session per condition (``by="date"``/``"rater"``), its value per quantity."""
+    """One session per condition (``by="date"``/``"rater"``), its value per quantity.
+
+    The value and known variance of :func:`~bayesmuscle.reliability.session.
+    session_value` (tap mean; pooled within-multiscan variance over ``n``, floored at
+    the rounding), computed for all conditions at once.
+    """
     keys = [*SITE_KEYS, "state", "pattern", "date", "measurement_id", "operator"]
     out = []
-    for key, g in df.groupby(keys, sort=True):
-        k = dict(zip(keys, key, strict=True))
-        for q in quantities:
-            if q not in g:
-                continue
-            v = session_value(q, g[q], g["multiscan"], resolution=resolution.get(q))
-            if v.n_taps >= 2:
-                out.append({**k, "parameter": q, "value": v.mean, "within_var": v.within_var})
+    for q in quantities:
+        if q not in df:
+            continue
+        d = df[np.isfinite(df[q])]
+        step = resolution.get(q) or DEFAULT_RESOLUTION[q]
+        ms = d.groupby([*keys, "multiscan"], sort=True)[q].agg(["var", "count"])
+        ms["ss"] = ms["var"].fillna(0.0) * (ms["count"] - 1)
+        c = ms.groupby(level=keys, sort=True).agg(
+            n=("count", "sum"), m=("count", "size"), ss=("ss", "sum")
+        )
+        whole = d.groupby(keys, sort=True)[q].agg(["mean", "var"])
+        c = c.join(whole)
+        single = c["n"] == c["m"]  # every multiscan a single tap: the taps' variance
+        dof = np.where(single, c["n"] - 1, c["n"] - c["m"])
+        ss = np.where(single, c["var"].fillna(0.0) * (c["n"] - 1), c["ss"])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s2 = np.maximum(ss / dof, step**2 / 12.0)
+        c = c.assign(within_var=s2 / c["n"])[c["n"] >= 2]
+        for key, row in zip(c.index, c.itertuples(index=False), strict=True):
+            out.append(
+                {
+                    **dict(zip(keys, key, strict=True)),
+                    "parameter": q,
+                    "value": float(row.mean),
+                    "within_var": float(row.within_var),
+                }
+            )
     return out
 
 
 def _multiscan_sessions(df, resolution, quantities):
     """One session per multiscan (``by="multiscan"``), shrunk tap variances."""
     keys = [*SITE_KEYS, "state", "pattern", "date", "measurement_id", "operator"]
+    site_keys = [k for k in keys if k not in ("subject", "date", "measurement_id", "operator")]
     out = []
     for q in quantities:
         if q not in df:
             continue
         step = resolution.get(q) or DEFAULT_RESOLUTION[q]
-        site_keys = [k for k in keys if k not in ("subject", "date", "measurement_id", "operator")]
-        for _, site in df[np.isfinite(df[q])].groupby(site_keys, sort=True):
-            g = site.groupby([*keys, "multiscan"], sort=True)[q]
-            stats = g.agg(["mean", "var", "count"]).reset_index()
-            dof = (stats["count"] - 1).clip(lower=0)
-            pooled = float((stats["var"].fillna(0) * dof).sum() / max(dof.sum(), 1))
-            s2 = (stats["var"].fillna(0) * dof + POOLED_DOF * pooled) / (dof + POOLED_DOF)
-            s2 = s2.clip(lower=step**2 / 12.0)
-            for row, var in zip(stats.to_dict(orient="records"), s2 / stats["count"], strict=True):
-                out.append(
-                    {
-                        **{k: row[k] for k in keys},
-                        "multiscan": int(row["multiscan"]),
-                        "parameter": q,
-                        "value": float(row["mean"]),
-                        "within_var": float(var),
-                    }
-                )
+        d = df[np.isfinite(df[q])]
+        st = d.groupby([*keys, "multiscan"], sort=True)[q].agg(["mean", "var", "count"])
+        st = st.reset_index()
+        dof = (st["count"] - 1).clip(lower=0)
+        ss = st["var"].fillna(0.0) * dof
+        pooled = ss.groupby([st[k] for k in site_keys]).transform("sum") / (
+            dof.groupby([st[k] for k in site_keys]).transform("sum").clip(lower=1)
+        )
+        s2 = ((ss + POOLED_DOF * pooled) / (dof + POOLED_DOF)).clip(lower=step**2 / 12.0)
+        st = st.assign(within_var=s2 / st["count"])
+        for row in st.to_dict(orient="records"):
+            out.append(
+                {
+                    **{k: row[k] for k in keys},
+                    "multiscan": int(row["multiscan"]),
+                    "parameter": q,
+                    "value": float(row["mean"]),
+                    "within_var": float(row["within_var"]),
+                }
+            )
     return out
 
 

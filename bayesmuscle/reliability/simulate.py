@@ -39,6 +39,8 @@ from dataclasses import dataclass, field
 from datetime import date, timedelta
 from typing import Any
 
+import numpy as np
+
 from .._random import RNGLike, as_generator
 from .session import DEFAULT_RESOLUTION, DEVICE_QUANTITIES
 
@@ -156,6 +158,9 @@ class SimulatedStudy:
         ``(pattern, side)``.
     dates : tuple of datetime.date
         The visits' dates (the same for every subject).
+    occasion_effects : mapping
+        The occasion effects drawn, ``{(pattern, side, quantity): array (n_visits,)}``
+        (for the truth of ICC(2,1): the variance of the study's own occasions).
     """
 
     rows: list[dict[str, Any]]
@@ -166,6 +171,16 @@ class SimulatedStudy:
     change_from: int
     sites: tuple[tuple[str, str], ...]
     dates: tuple[date, ...] = field(default=())
+    occasion_effects: Mapping[tuple[str, str, str], Any] = field(default_factory=dict)
+
+    def icc_2_1(self, site: tuple[str, str], quantity: str, resolution: float = 0.0) -> float:
+        """True ICC(2,1) of visit means with the study's own occasion effects."""
+        t = self.truth[quantity]
+        s2 = t.sd_subject**2
+        e2 = t.within_var(self.n_multiscans, self.n_taps, resolution)
+        b = np.asarray(self.occasion_effects[(*site, quantity)])
+        theta = float(np.var(b, ddof=1)) if b.size > 1 else 0.0
+        return s2 / (s2 + theta + e2)
 
 
 def simulate_study(
@@ -181,6 +196,7 @@ def simulate_study(
     operators: Sequence[str] = ("A",),
     start: date = date(2026, 3, 16),
     days_between: int = 7,
+    dof: float | None = None,
     rng: RNGLike = None,
 ) -> SimulatedStudy:
     """Draw a test-retest study (module docstring).
@@ -207,6 +223,9 @@ def simulate_study(
         dates unambiguous).
     days_between : int
         Days between visits.
+    dof : float, optional
+        Draw every effect from a Student-t with these degrees of freedom (> 2),
+        scaled to the same variance: heavy tails, for checks on misspecified data.
     rng : numpy.random.Generator, int or None
 
     Returns
@@ -219,19 +238,29 @@ def simulate_study(
         raise ValueError(f"truth must give every one of {', '.join(DEVICE_QUANTITIES)}")
     if min(n_subjects, n_visits, n_multiscans, n_taps) < 1:
         raise ValueError("need at least one subject, visit, multiscan and tap")
+    if dof is not None and not dof > 2:
+        raise ValueError("dof must be > 2 (a finite variance)")
     dates = tuple(start + timedelta(days=days_between * d) for d in range(n_visits))
     rows: list[dict[str, Any]] = []
     changed_set = set(changed)
+    occasion_effects = {}
+
+    def noise(shape):
+        if dof is None:
+            return gen.standard_normal(shape)
+        return gen.standard_t(dof, shape) * math.sqrt((dof - 2) / dof)
+
     for pattern, side in sites:
         eff = {}
         for q, t in truth.items():
             eff[q] = (
-                t.mean + t.sd_subject * gen.standard_normal(n_subjects),
-                t.sd_occasion * gen.standard_normal(n_visits),
-                t.sd_day * gen.standard_normal((n_subjects, n_visits)),
-                t.sd_multiscan * gen.standard_normal((n_subjects, n_visits, n_multiscans)),
-                t.sd_tap * gen.standard_normal((n_subjects, n_visits, n_multiscans, n_taps)),
+                t.mean + t.sd_subject * noise(n_subjects),
+                t.sd_occasion * noise(n_visits),
+                t.sd_day * noise((n_subjects, n_visits)),
+                t.sd_multiscan * noise((n_subjects, n_visits, n_multiscans)),
+                t.sd_tap * noise((n_subjects, n_visits, n_multiscans, n_taps)),
             )
+            occasion_effects[(pattern, side, q)] = eff[q][1]
         for s in range(n_subjects):
             for d in range(n_visits):
                 for m in range(n_multiscans):
@@ -264,6 +293,7 @@ def simulate_study(
         change_from,
         tuple(sites),
         dates,
+        occasion_effects,
     )
 
 

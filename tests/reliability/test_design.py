@@ -21,8 +21,9 @@ from bayesmuscle.reliability.simulate import simulate_study, write_export
 
 EXPORT = Path(__file__).resolve().parents[2] / "data" / "myoton_export_anon.csv"
 pg = pytest.importorskip("pingouin")
-#: Posterior means within this many posterior sds of pingouin on the same session means.
-AGREE_SD = 0.3
+#: Posterior means within this many posterior sds of pingouin on the same session means
+#: (ICC(2,1) wider: tests/reliability/test_variance.py, AGREE_SD_ICC2).
+AGREE_SD, AGREE_SD_ICC2 = 0.3, 0.8
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +54,7 @@ def test_rows_agree_with_pingouin_on_the_session_means(retest):
     f = s[s["parameter"] == "F_hz"]
     icc = pg.intraclass_corr(f, targets="unit", raters="occasion", ratings="value")
     icc = icc.set_index("Type")["ICC"]
-    assert abs(row.icc.mean - icc.get("ICC(A,1)", icc.get("ICC2"))) < AGREE_SD * row.icc.sd
+    assert abs(row.icc.mean - icc.get("ICC(A,1)", icc.get("ICC2"))) < AGREE_SD_ICC2 * row.icc.sd
     assert abs(row.icc_3_1.mean - icc.get("ICC(C,1)", icc.get("ICC3"))) < (
         AGREE_SD * row.icc_3_1.sd
     )

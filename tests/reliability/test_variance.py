@@ -19,9 +19,14 @@ pg = pytest.importorskip("pingouin")
 #: Posterior means and quantiles of the importance sampler within this many posterior
 #: sds of the exact posterior (Monte Carlo error with an ESS of about 5000 is ~0.02 sd).
 EXACT_SD_TOL = 0.1
-#: Posterior means of ICC(2,1) and ICC(3,1) within this many posterior sds of
-#: pingouin's ANOVA estimates (measured: at most 0.25 where the ICC is clearly > 0).
+#: Posterior means of ICC(3,1) and SEM within this many posterior sds of pingouin's
+#: ANOVA estimates (benchmark: median 0.18 sd, 99.5 % of studies within 0.3 sd).
 AGREE_SD = 0.3
+#: ICC(2,1): the posterior mean of the occasions' own variance exceeds the unbiased
+#: ANOVA estimate (MS_C - MS_E)/n by about 2 MS_E/n (it counts the uncertainty of
+#: the occasion effects), so ICC(2,1) sits lower (benchmark: median 0.29 sd, at most
+#: 0.03 absolute).
+AGREE_SD_ICC2, AGREE_ICC2_ABS = 0.8, 0.035
 #: Posterior median of the between-session variance against the moment estimate on
 #: the same data (both estimate it from 60 differences; they differ by ~10 %).
 MOMENT_RTOL = 0.25
@@ -70,7 +75,7 @@ def test_point_estimates_agree_with_pingouin(n, k, seed):
     icc = pg.intraclass_corr(df, targets="s", raters="o", ratings="y").set_index("Type")["ICC"]
     icc2 = icc.get("ICC(A,1)", icc.get("ICC2"))
     icc3 = icc.get("ICC(C,1)", icc.get("ICC3"))
-    assert abs(s["icc"].mean - icc2) < AGREE_SD * s["icc"].sd
+    assert abs(s["icc"].mean - icc2) < min(AGREE_SD_ICC2 * s["icc"].sd, AGREE_ICC2_ABS)
     assert abs(s["icc_3_1"].mean - icc3) < AGREE_SD * s["icc_3_1"].sd
     # SEM: sqrt(MS_E) of the two-way ANOVA
     m = y.reshape(n, k)

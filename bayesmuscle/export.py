@@ -149,6 +149,14 @@ class ExportAnalysis(NamedTuple):
         conditions measured on several dates, references without a partner).
     device : mapping
         ``{condition key: {quantity: SessionValue}}``.
+    pair_keys : tuple of (tuple, tuple)
+        The condition keys of each row of ``pairs`` (reference, loaded).
+    multiscans : mapping
+        ``{condition key: {quantity: [(multiscan, mean, var, n_taps), ...]}}``: each
+        multiscan's tap mean and variance (ddof 1; NaN with one tap).
+    source : mapping
+        How the file was read (``source``, ``sha256`` of its bytes, ``encoding``,
+        ``date_order``, ``resolution``; empty for a table made by hand).
     """
 
     conditions: Any
@@ -158,6 +166,9 @@ class ExportAnalysis(NamedTuple):
     dropped: tuple = ()
     notes: tuple = ()
     device: Mapping = MappingProxyType({})
+    pair_keys: tuple = ()
+    multiscans: Mapping = MappingProxyType({})
+    source: Mapping = MappingProxyType({})
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly: ``{"model", "conditions", "pairs", "dropped", "notes"}``."""
@@ -384,6 +395,7 @@ def analyze_export(
     encoding: str | None = None,
     dayfirst: bool | None = None,
     singles: bool = True,
+    fit: bool = True,
     rng: RNGLike = None,
 ) -> ExportAnalysis:
     """Analyse a device export: per-condition posteriors and reference/loaded pairs.
@@ -411,6 +423,9 @@ def analyze_export(
         How to read the file (:func:`~bayesmuscle.recording.read_device_export`).
     singles : bool, default True
         Also fit the conditions without a pair (``False``: only the pairs).
+    fit : bool, default True
+        ``False``: only the device's own quantities of every condition (closed form,
+        fast): no decrement/frequency posteriors (NaN columns), no pairs.
     rng : numpy.random.Generator, int or None
         With an int seed, each fit's seed is :func:`~bayesmuscle._random.labelled_seed`
         of it and the fit's condition keys, so a pair's numbers do not depend on which
@@ -444,8 +459,8 @@ def analyze_export(
         raise InputError(source, "no taps selected", "check the filters")
     df = assign_multiscans(condition_keys(df))
     notes += _date_notes(df)
-    explicit = pair_by is not None or reference is not None or loaded is not None
-    if not explicit and df["state"].nunique() > 1:
+    explicit = fit and (pair_by is not None or reference is not None or loaded is not None)
+    if fit and not explicit and df["state"].nunique() > 1:
         pair_by, reference = "state", "Relaxed"
         loaded = next(s for s in sorted(df["state"].unique()) if s != reference)
     pairs: list = []
@@ -480,6 +495,7 @@ def analyze_export(
         )
     resolution = df.attrs.get("resolution", {})
     device = {k: _device_values(g, resolution) for k, g in groups.items() if k not in few}
+    multiscans = {k: _multiscan_stats(g) for k, g in groups.items() if k not in few}
 
     def taps(key):
         g = groups[key]
@@ -493,7 +509,7 @@ def analyze_export(
         (taps(r), taps(t), model, prior, config, labelled_seed(base, "pair", *r, *t))
         for r, t in pairs
     ]
-    singles_ = singles_ if singles else []
+    singles_ = singles_ if singles and fit else []
     jobs_s = [(taps(k), prior, config, labelled_seed(base, "condition", *k)) for k in singles_]
     if workers > 1 and len(jobs_p) + len(jobs_s) > 1:
         # fork: the workers start at once with everything imported (spawn would import
@@ -524,6 +540,8 @@ def analyze_export(
         cond_rows.append(
             _condition_row(key, groups[key], res, "beta_0", "f_0", False, device[key])
         )
+    if not fit:
+        cond_rows = [_condition_row(k, groups[k], None, "", "", False, device[k]) for k in device]
     conditions = pd.DataFrame(cond_rows)
     if len(conditions):
         conditions = conditions.sort_values(list(CONDITION_KEYS)).reset_index(drop=True)
@@ -540,6 +558,15 @@ def analyze_export(
         tuple(dropped),
         tuple(notes),
         MappingProxyType(device),
+        tuple(pairs),
+        MappingProxyType(multiscans),
+        MappingProxyType(
+            {
+                k: df.attrs[k]
+                for k in ("source", "sha256", "encoding", "date_order", "resolution")
+                if k in df.attrs
+            }
+        ),
     )
 
 
@@ -570,6 +597,19 @@ def _too_few(groups: Mapping[tuple, Any], pairs: Sequence[tuple]) -> list[dict[s
                     f"condition has fewer than {MIN_TAPS} taps",
                 }
             )
+    return out
+
+
+def _multiscan_stats(g) -> dict[str, list[tuple[int, float, float, int]]]:
+    """Each multiscan's ``(number, mean, var, n_taps)`` per device quantity."""
+    out = {}
+    for q in DEVICE_QUANTITIES:
+        if q not in g.columns:
+            continue
+        st = g[np.isfinite(g[q])].groupby("multiscan")[q].agg(["mean", "var", "count"])
+        out[q] = [
+            (int(m), float(r["mean"]), float(r["var"]), int(r["count"])) for m, r in st.iterrows()
+        ]
     return out
 
 
@@ -636,7 +676,13 @@ def _device_cols(values: Mapping[str, SessionValue]) -> dict[str, float]:
 
 
 def _condition_row(
-    key, g, res: StateResult, beta: str, f: str, is_ref: bool, device: Mapping[str, SessionValue]
+    key,
+    g,
+    res: StateResult | None,
+    beta: str,
+    f: str,
+    is_ref: bool,
+    device: Mapping[str, SessionValue],
 ) -> dict:
     row: dict[str, Any] = dict(zip(CONDITION_KEYS, key, strict=True))
     row.update(
@@ -647,6 +693,20 @@ def _condition_row(
             "F_mean": float(g["F_hz"].mean()),
         }
     )
+    if res is None:  # device quantities only
+        for name in ("beta", "f_hz", "n", "Pi_d"):
+            row.update(_summary_cols(name, _NAN_SUMMARY))
+        row.update(
+            {
+                "scatter_n": math.nan,
+                "scatter_omega": math.nan,
+                "converged": True,
+                "paired": False,
+                "role": "",
+            }
+        )
+        row.update(_device_cols(device))
+        return row
     s = res.summaries
     row.update(_summary_cols("beta", s[beta]))
     row.update(_summary_cols("f_hz", s[f]))

@@ -140,6 +140,96 @@ def coverage_section(n_studies: int, n_subjects: int, dof, workers: int, seed0: 
     }
 
 
+def compare_study(args):
+    """One simulated test-retest store: db compare of F_hz for every subject."""
+    seed, n_subjects, n_changed = args
+    from dataclasses import replace
+
+    from bayesmuscle import store
+    from bayesmuscle.export import analyze_export
+    from bayesmuscle.reliability.simulate import DEFAULT_TRUTH
+
+    t = DEFAULT_TRUTH["F_hz"]
+    mdc = t.mdc95(2, 5, 0.1)
+    truth = dict(DEFAULT_TRUTH)
+    truth["F_hz"] = replace(t, change=1.5 * mdc)
+    study = simulate_study(
+        n_subjects,
+        2,
+        n_multiscans=2,
+        n_taps=5,
+        sites=(SITE,),
+        truth=truth,
+        changed=range(n_changed),
+        rng=seed,
+    )
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        path, db = Path(tmp) / "retest.csv", Path(tmp) / "cohort.sqlite"
+        write_export(study, path)
+        store.init_store(db)
+        t0 = time.perf_counter()
+        analysis = analyze_export(path, fit=False)
+        store.store_export(db, analysis, source=path, seed=None)
+        muscle = store.condition_muscle_name(SITE[0], "Central", SITE[0], "Relaxed")
+        d0, d1 = (d.isoformat() for d in study.dates)
+        for i in range(n_subjects):
+            subject = f"S{i + 1:02d}"
+            row = {"subject": subject, "changed": subject in study.changed}
+            for calibrate in (True, False):
+                cmp_ = store.compare_sessions(
+                    db,
+                    subject,
+                    muscle,
+                    d0,
+                    d1,
+                    side="L",
+                    quantities=["F_hz"],
+                    threshold=0.0,
+                    calibrate=calibrate,
+                    rng=seed,
+                )
+                c = cmp_.changes["F_hz"]
+                key = "calibrated" if calibrate else "uncalibrated"
+                row[f"{key}_flag"] = bool(max(c.p_increase, c.p_decrease) > 0.975)
+                if calibrate:
+                    row["exceeds_mdc95"] = bool(c.exceeds_mdc95)
+                    row["source"] = c.calibration["source"]
+                    row["mdc95_estimate"] = c.mdc95.mean
+            rows.append(row)
+        seconds = time.perf_counter() - t0
+    return {"seed": seed, "rows": rows, "seconds": seconds, "mdc95_true": mdc}
+
+
+def compare_section(n_studies: int, n_subjects: int, n_changed: int, workers: int, seed0: int):
+    jobs = [(seed0 + i, n_subjects, n_changed) for i in range(n_studies)]
+    t0 = time.perf_counter()
+    if workers > 1:
+        with ProcessPoolExecutor(workers) as ex:
+            results = list(ex.map(compare_study, jobs))
+    else:
+        results = [compare_study(j) for j in jobs]
+    rows = pd.DataFrame([r for res in results for r in res["rows"]])
+    same, moved = rows[~rows["changed"]], rows[rows["changed"]]
+    return {
+        "studies": n_studies,
+        "subjects": n_subjects,
+        "changed_per_study": n_changed,
+        "true_change": f"1.5 MDC95 of F_hz (MDC95 {results[0]['mdc95_true']:.3f} Hz)",
+        "false_alarm_percent": float(same["calibrated_flag"].mean() * 100),
+        "false_alarm_uncalibrated_percent": float(same["uncalibrated_flag"].mean() * 100),
+        "detection_percent": float(moved["calibrated_flag"].mean() * 100),
+        "detection_uncalibrated_percent": float(moved["uncalibrated_flag"].mean() * 100),
+        "exceeds_mdc95_unchanged_percent": float(same["exceeds_mdc95"].mean() * 100),
+        "exceeds_mdc95_changed_percent": float(moved["exceeds_mdc95"].mean() * 100),
+        "between_session_source": rows["source"].value_counts().to_dict(),
+        "mdc95_estimate_median": float(rows["mdc95_estimate"].median()),
+        "comparisons": {"unchanged": len(same), "changed": len(moved)},
+        "seconds_per_study_median": float(np.median([r["seconds"] for r in results])),
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
 def bundled_section():
     from bayesmuscle.reliability.design import reliability_table as table_of
 
@@ -172,6 +262,9 @@ def main() -> None:
     p.add_argument("--subjects", type=int, default=20)
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--seed", type=int, default=2026)
+    p.add_argument("--compare-studies", type=int, default=25)
+    p.add_argument("--compare-subjects", type=int, default=40)
+    p.add_argument("--changed", type=int, default=4, help="subjects with a true change")
     p.add_argument(
         "--skip", nargs="*", default=[], choices=("coverage", "misspecified", "compare", "bundled")
     )
@@ -192,6 +285,15 @@ def main() -> None:
             args.studies, args.subjects, 4.0, args.workers, args.seed + 10_000
         )
         print(json.dumps(report["misspecified"], indent=1))
+    if "compare" not in args.skip:
+        report["compare"] = compare_section(
+            args.compare_studies,
+            args.compare_subjects,
+            args.changed,
+            args.workers,
+            args.seed + 20_000,
+        )
+        print(json.dumps(report["compare"], indent=1))
     if "bundled" not in args.skip:
         report["bundled_multiscan"] = bundled_section()
         print(json.dumps(report["bundled_multiscan"], indent=1))

@@ -138,7 +138,7 @@ def _add(db, scan, session="2024-05-01T09:30", **kw):
 
 def test_init_writes_current_schema_in_wal_mode(db):
     with sqlite3.connect(db) as conn:
-        assert conn.execute("PRAGMA user_version").fetchone()[0] == store.SCHEMA_VERSION == 3
+        assert conn.execute("PRAGMA user_version").fetchone()[0] == store.SCHEMA_VERSION == 4
         assert conn.execute("PRAGMA application_id").fetchone()[0] == store.APPLICATION_ID
         assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
         names = {r[0] for r in conn.execute("SELECT name FROM sqlite_master")}
@@ -147,7 +147,7 @@ def test_init_writes_current_schema_in_wal_mode(db):
             "device_analyses"} <= names  # fmt: skip
     assert store.posteriors_dir(db).is_dir()
     again = store.init_store(db)
-    assert not again.created and again.schema_version == 3
+    assert not again.created and again.schema_version == 4
     assert not list(db.parent.glob("*.bak"))
 
 
@@ -228,7 +228,7 @@ def test_v1_store_migrates_with_backup(tmp_path, scans):
     before = _dump(path)
 
     info = store.store_info(path)
-    assert info.schema_version == 3 and info.counts["measurements"] == 6
+    assert info.schema_version == 4 and info.counts["measurements"] == 6
     backup = tmp_path / "old.sqlite.v1.bak"
     assert _dump(backup) == before  # the copy is the v1 store as it was
     with sqlite3.connect(path) as c:
@@ -447,7 +447,8 @@ def test_two_processes_adding_at_once(db, scans):
     assert check.ok and check.integrity == "ok" and check.unreferenced_files == ()
     info = store.store_info(db)
     assert info.counts == {"subjects": 1, "muscles": 1, "sessions": 9, "measurements": 54,
-                           "analyses": 9, "device_analyses": 0}  # fmt: skip
+                           "analyses": 9, "device_analyses": 0,
+                           "device_conditions": 0}  # fmt: skip
     assert len(store.history(db, "S01", "gastrocnemius").rows) == 9
 
 
@@ -655,7 +656,7 @@ def test_real_analysis_is_stored_and_loaded(real_db):
 def test_real_sessions_compared(real_db):
     path, added = real_db
     cmp_ = store.compare_sessions(path, "S01", "gastrocnemius", "2024-05-01", "2024-05-08",
-                                  threshold=0.05, rng=4)  # fmt: skip
+                                  threshold=0.05, calibrate=False, rng=4)  # fmt: skip
     assert (cmp_.from_analysis, cmp_.to_analysis) == tuple(a.analysis_id for a in added)
     c = cmp_.changes["Pi_T"]
     # the same numbers as the pure function on the stored draws

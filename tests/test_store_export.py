@@ -66,15 +66,34 @@ def analysis():
 
 def _first(analysis, n: int = 1):
     """The analysis with only its first ``n`` pairs (fewer netCDF files to write)."""
-    return analysis._replace(pairs=analysis.pairs.iloc[:n])
+    return analysis._replace(pairs=analysis.pairs.iloc[:n], pair_keys=analysis.pair_keys[:n])
+
+
+def _redated(analysis, day: str):
+    """The analysis as if its taps had been measured on ``day`` (a table made by hand)."""
+    from bayesmuscle.export import CONDITION_KEYS
+
+    i = CONDITION_KEYS.index("date")
+
+    def key(k):
+        return (*k[:i], day, *k[i + 1 :])
+
+    def rekey(k):  # a condition's key, or a pair's (reference key, loaded key)
+        return (key(k[0]), key(k[1])) if isinstance(k[0], tuple) else key(k)
+
+    return analysis._replace(
+        conditions=analysis.conditions.assign(date=day),
+        pairs=analysis.pairs.assign(date=day),
+        results={rekey(k): v for k, v in analysis.results.items()},
+        device={key(k): v for k, v in analysis.device.items()},
+        multiscans={key(k): v for k, v in analysis.multiscans.items()},
+        pair_keys=tuple((key(r), key(t)) for r, t in analysis.pair_keys),
+        source={},
+    )  # fmt: skip
 
 
 def _pair_result(analysis, i: int = 0):
-    r = analysis.pairs.iloc[i]
-    site = (r.subject, r.object, r.location, r.side)
-    key = ((*site, r.reference_state, r.reference_pattern),
-           (*site, r.loaded_state, r.loaded_pattern))  # fmt: skip
-    return analysis.results[key]
+    return analysis.results[analysis.pair_keys[i]]
 
 
 @pytest.fixture(scope="module")
@@ -109,17 +128,17 @@ def _taps(folder):
 
 
 # ---------------------------------------------------------------------------
-# schema v3 and the v2 -> v3 migration
+# schema v4 and the v2 -> v3 -> v4 migrations
 # ---------------------------------------------------------------------------
 
 
-def test_v2_store_migrates_to_v3_with_backup(tmp_path, monkeypatch, analysis):
-    """A store written by this code at schema v2 (tap data in it) is migrated to v3."""
+def test_v2_store_migrates_to_v4_with_backup(tmp_path, monkeypatch, analysis):
+    """A store written by this code at schema v2 (tap data in it) is migrated to v4."""
     path = tmp_path / "old.sqlite"
     rel, ten = _taps(tmp_path / "taps")
     with monkeypatch.context() as m:  # the code path of a v2 release: migrations up to v2
         m.setattr(store.schema, "SCHEMA_VERSION", 2)
-        no_device = tuple(t for t in store._TABLES if t != "device_analyses")
+        no_device = tuple(t for t in store._TABLES if not t.startswith("device_"))
         m.setattr(store.connection, "_TABLES", no_device)
         assert store.init_store(path).schema_version == 2
         added = store.add_session(path, SUBJECT, "gastrocnemius", "2026-03-01", side="L",
@@ -132,13 +151,14 @@ def test_v2_store_migrates_to_v3_with_backup(tmp_path, monkeypatch, analysis):
     before, files = _dump(path), _files(path)
 
     info = store.store_info(path)  # opening it migrates it
-    assert info.schema_version == store.SCHEMA_VERSION == 3
+    assert info.schema_version == store.SCHEMA_VERSION == 4
     assert info.counts["analyses"] == 1 and info.counts["device_analyses"] == 0
+    assert info.counts["device_conditions"] == 0
     assert _dump(tmp_path / "old.sqlite.v2.bak") == before  # the v2 store as it was
     assert _files(path) == files
     with sqlite3.connect(path) as conn:
         assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-    # the migrated store has exactly the schema of a new one (v1 -> v2 -> v3)
+    # the migrated store has exactly the schema of a new one (v1 -> v2 -> v3 -> v4)
     fresh = tmp_path / "fresh.sqlite"
     store.init_store(fresh)
     assert _schema(path) == _schema(fresh)
@@ -147,6 +167,7 @@ def test_v2_store_migrates_to_v3_with_backup(tmp_path, monkeypatch, analysis):
     assert [(r.analysis_id, r.notes, r.source) for r in hist.rows] == [(1, "v2 notes", "taps")]
     res = store.store_export(path, _first(analysis), source=EXPORT, seed=1)
     assert res.added == 1 and store.check_store(path).ok
+    assert res.conditions_added == len(analysis.conditions) == 8
     again = store.add_session(path, SUBJECT, "gastrocnemius", "2026-03-01", side="L",
                               relaxed=rel, tensed=ten, analyze=None)  # fmt: skip
     assert again.status == "already analysed"
@@ -162,16 +183,18 @@ def test_a_new_store_goes_through_every_migration(tmp_path, monkeypatch):
 
         monkeypatch.setitem(store._MIGRATIONS, v, recorded)
     info = store.init_store(tmp_path / "new.sqlite")
-    assert calls == [1, 2] and info.created and info.schema_version == 3
+    assert calls == [1, 2, 3] and info.created and info.schema_version == 4
     assert not list(tmp_path.glob("*.bak"))  # a new store is not backed up
     names = set(_schema(tmp_path / "new.sqlite"))
-    assert {"device_analyses", "device_analyses_identity", "device_analyses_by_session"} <= names
+    assert {"device_analyses", "device_analyses_identity", "device_analyses_by_session",
+            "device_conditions", "device_conditions_identity",
+            "device_conditions_by_session"} <= names  # fmt: skip
 
 
-def test_a_v3_store_is_refused_by_v2_code(new_db, monkeypatch):
+def test_a_v4_store_is_refused_by_v3_code(new_db, monkeypatch):
     before = _dump(new_db)
-    monkeypatch.setattr(store.schema, "SCHEMA_VERSION", 2)
-    with pytest.raises(InputError, match=r"newer bayesmuscle.*schema v3.*knows schema v2"):
+    monkeypatch.setattr(store.schema, "SCHEMA_VERSION", 3)
+    with pytest.raises(InputError, match=r"newer bayesmuscle.*schema v4.*knows schema v3"):
         store.store_info(new_db)
     assert _dump(new_db) == before
 
@@ -211,8 +234,22 @@ def test_store_export_stores_every_pair(stored, analysis):
     assert res.rows[0].reference == "Relaxed / F. TLB Prone L2-3"
     assert res.rows[0].loaded == "Relaxed / F. TLB Sit. L2-3"
     info = store.store_info(db)
-    assert info.counts == {"subjects": 1, "muscles": 4, "sessions": 1, "measurements": 0,
-                           "analyses": 0, "device_analyses": 4}  # fmt: skip
+    assert info.counts == {"subjects": 1, "muscles": 12, "sessions": 1, "measurements": 0,
+                           "analyses": 0, "device_analyses": 4,
+                           "device_conditions": 8}  # fmt: skip
+    # every condition, under its own site: the device's quantities
+    assert (res.conditions_added, res.conditions_already_stored) == (8, 0)
+    c = analysis.conditions.iloc[0]
+    first = res.condition_rows[0]
+    assert first.muscle == f"Lumbar Fascia Central {c.pattern}" and first.session == SESSION
+    with sqlite3.connect(db) as conn:
+        (summ,) = conn.execute("SELECT summaries FROM device_conditions WHERE id = ?",
+                               (first.condition_id,)).fetchone()  # fmt: skip
+    values = store.conditions.condition_values(summ)
+    for q in ("F_hz", "S_n_per_m", "D", "R_ms", "C"):
+        key = next(k for k in analysis.device if k[:6] == tuple(c[:6]))
+        assert values[q] == analysis.device[key][q]
+    assert json.loads(summ)["posterior"]["beta"]["mean"] == c.beta_mean
     check = store.check_store(db)
     assert check.ok and check.unreferenced_files == ()
     assert _files(db) == [f"device_analysis_00000{i}.nc" for i in range(1, 5)]
@@ -261,8 +298,9 @@ def test_the_same_export_is_not_stored_twice(stored, db_copy, analysis, tmp_path
                      "session_id, export_sha256, export_path, object, location, "
                      "reference_state, reference_pattern, loaded_state, loaded_pattern, "
                      "n_taps_reference, n_taps_loaded, model, seed, package_version, created, "
-                     "summaries, converged, pi_t_device, 'x.nc' FROM device_analyses "
-                     "WHERE seed IS NULL")  # fmt: skip
+                     "summaries, converged, pi_t_device, 'x.nc', measurement_id, operator, "
+                     "device_summaries FROM device_analyses WHERE seed IS NULL")  # fmt: skip
+    assert store.store_info(db_copy).counts["device_conditions"] == 8  # not again
 
 
 def test_a_failure_leaves_the_store_unchanged(db_copy, new_db, analysis, monkeypatch):
@@ -295,7 +333,7 @@ def test_a_failure_leaves_the_store_unchanged(db_copy, new_db, analysis, monkeyp
 
     save = store.connection.save_state_result
     monkeypatch.setattr(store.connection, "save_state_result", save_fails)
-    other = analysis._replace(pairs=analysis.pairs.iloc[:2])
+    other = _first(analysis, 2)
     with pytest.raises(OSError, match="No space"):
         store.store_export(new_db, other, source=EXPORT, seed=7)
     assert _dump(new_db) == before and _files(new_db) == []
@@ -306,9 +344,12 @@ def test_a_failure_leaves_the_store_unchanged(db_copy, new_db, analysis, monkeyp
     drop = next(i for i, line in enumerate(lines) if f",{SUBJECT}," in line)
     edited = db_copy.parent / "edited.csv"
     edited.write_text("".join(lines[:drop] + lines[drop + 1 :]))
-    with pytest.raises(InputError, match=r"the file has 9 taps of Relaxed / F\. TLB .*the "
-                       "analysis 10"):  # fmt: skip
+    with pytest.raises(InputError, match="not the file the analysis read"):
         store.store_export(db_copy, analysis, source=edited, seed=1)
+    # an analysis of a table made by hand: the file's conditions are checked
+    with pytest.raises(InputError, match=r"S04 .*F\. TLB .*the file has 9 taps of it, the "
+                       "analysis 10"):  # fmt: skip
+        store.store_export(db_copy, analysis._replace(source={}), source=edited, seed=1)
     with pytest.raises(InputError, match="not a non-negative integer"):
         store.store_export(db_copy, analysis, source=EXPORT, seed=-1)
     with pytest.raises(InputError, match="no such store"):
@@ -316,16 +357,18 @@ def test_a_failure_leaves_the_store_unchanged(db_copy, new_db, analysis, monkeyp
     assert _dump(db_copy) == before and _files(db_copy) == files
 
 
-def test_conditions_without_a_pair_are_not_stored(new_db, analysis):
-    before = _dump(new_db)
+def test_conditions_without_a_pair_are_stored(new_db, analysis):
     cond = analysis.conditions
     alone = analysis._replace(
         pairs=analysis.pairs.iloc[:0],
+        pair_keys=(),
         conditions=cond.assign(paired=[False] + [True] * (len(cond) - 1)),
     )
     res = store.store_export(new_db, alone, source=EXPORT, seed=1)
     assert (res.added, res.already_stored, res.pairs, res.unpaired, res.rows) == (0, 0, 0, 1, ())
-    assert _dump(new_db) == before
+    assert res.conditions_added == 8
+    assert store.store_info(new_db).counts["device_conditions"] == 8
+    assert not store.posteriors_dir(new_db).exists() or _files(new_db) == []
 
 
 # ---------------------------------------------------------------------------
@@ -374,7 +417,7 @@ def test_history_export_and_compare_include_device_rows(db_copy, analysis, tmp_p
     # a second visit in another export (the same taps dated a week later, 2026-03-26)
     later = tmp_path / "later.csv"
     later.write_text(EXPORT.read_text().replace("19/03/2026", "26/03/2026"))
-    res = store.store_export(db, _first(analysis), source=later, seed=1)
+    res = store.store_export(db, _redated(_first(analysis), "2026-03-26"), source=later, seed=1)
     assert res.added == 1 and res.rows[0].session == later_session
     # the tap analysis is preferred in a session with both; source= chooses
     with pytest.raises(InputError, match="has no analysis of model joint"):
@@ -385,7 +428,16 @@ def test_history_export_and_compare_include_device_rows(db_copy, analysis, tmp_p
     assert cmp_.source == DEVICE and ids == (1, res.rows[0].analysis_id)
     c = cmp_.changes["Pi_T"]
     a = store.load_draws(db, 1, "Pi_T", source=DEVICE)
-    assert c.p_change == store.change_probability(a, a, 0.1).p_change  # the same posterior
+    raw = store.compare_sessions(db, SUBJECT, L23, "2026-03-19", "2026-03-26", side="L",
+                                 source=DEVICE, quantities=["Pi_T"], calibrate=False)  # fmt: skip
+    assert raw.changes["Pi_T"].p_change == store.change_probability(a, a, 0.1).p_change
+    # calibrated: one subject, two sessions: too few to estimate, the published prior
+    assert c.calibration["source"] == "prior" and "Sci. Rep." in c.calibration["detail"]
+    # the same posterior twice: no evidence either way, the change centred on 0
+    assert abs(c.p_increase - c.p_decrease) < 4 * c.mcse_increase
+    assert c.change.hdi_low < 0 < c.change.hdi_high and abs(c.change.mean) < 0.1 * c.change.sd
+    assert c.change.sd > 2 * raw.changes["Pi_T"].to_summary.sd
+    assert c.exceeds_mdc95 is False and c.to_dict()["mdc95"]["mean"] > 0
     d = cmp_.to_dict()
     assert d["source"] == DEVICE and d["loaded"] == "Relaxed / F. TLB Sit. L2-3"
 

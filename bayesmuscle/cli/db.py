@@ -7,11 +7,11 @@ Subcommands (see :mod:`bayesmuscle.store` for the store itself)::
         --relaxed FILE... [--tensed FILE...] [--probe FILE...] [--model joint|shared|decrement]
         [--seed N] [--notes TEXT] [--tap-ms MS] [--json]
     bayesmuscle db history --db PATH --subject S --muscle M [--side L|R] [--model M]
-        [--source taps|device] [--json] [--plot OUT.png]
+        [--source taps|device] [--quantity Q] [--json] [--plot OUT.png]
     bayesmuscle db export --db PATH OUT.csv
     bayesmuscle db compare --db PATH --subject S --muscle M [--side L|R] --from A --to B
-        [--threshold 0.1] [--quantity Pi_T|Pi_d|both] [--model M] [--source taps|device]
-        [--seed N] [--json]
+        [--threshold 0.1] [--quantity F_hz|S_n_per_m|D|R_ms|C|Pi_T|Pi_d|both] [--model M]
+        [--source taps|device] [--mdc95 X] [--no-calibration] [--seed N] [--json]
     bayesmuscle db check --db PATH [--json]
 
 ``add`` stores the taps and analyses all relaxed and tensed taps of the session and
@@ -29,9 +29,14 @@ without a traceback and exit with status 2; nothing is stored then.
 Device exports are stored by ``bayesmuscle myoton EXPORT.csv ... --db PATH``
 (:func:`~bayesmuscle.store.store_export`): one analysis per reference/loaded pair,
 under the site as the muscle (e.g. ``"Lumbar Fascia Central F. TLB L2-3"``, side
-``L``/``R``) and the measurement date as the session. ``history``, ``export`` and
-``compare`` include them, marked by their source (``taps`` or ``device export``;
-``--source taps|device`` to choose).
+``L``/``R``) and the measurement date as the session, and every condition with the
+device's F, S, D, R, C under its own site (e.g. ``"Lumbar Fascia Central F. TLB Prone
+L2-3"``). ``history``, ``export`` and ``compare`` include them, marked by their
+source (``taps`` or ``device export``; ``--source taps|device`` to choose).
+``compare`` weighs a change against the site's between-session variance (its SEM,
+from every subject's sessions of the site in the store, or a published prior where
+they are too few, or ``--mdc95`` of a reliability study) and says whether it
+exceeds the site's MDC95.
 """
 
 from __future__ import annotations
@@ -45,6 +50,7 @@ from typing import Any
 from .. import store
 from ..errors import InputError
 from ..inference.state import MODELS, STATE_SAMPLER_CONFIG, StateResult, analyze_state
+from ..reliability.session import DEVICE_QUANTITIES
 from ._common import (
     add_json,
     add_progress,
@@ -268,7 +274,7 @@ def _register_history(dbsub: argparse._SubParsersAction) -> None:
     p = _add_parser(
         dbsub,
         "history",
-        help="Pi_d and Pi_T of a muscle per session, with 95 %% intervals",
+        help="Pi_d, Pi_T and the device's F, S, ... of a muscle per session, 95 %% intervals",
         description=(
             "Pi_d and Pi_T (posterior mean ± sd [95 % HDI]) of every session of "
             "a muscle, oldest first, from the latest analysis of each session: of its "
@@ -287,6 +293,11 @@ def _register_history(dbsub: argparse._SubParsersAction) -> None:
         help="use the analyses of this model (default: the latest of each session)",
     )  # fmt: skip
     _add_source(p, "only")
+    p.add_argument(
+        "--quantity", choices=DEVICE_QUANTITIES, default=None,
+        help="also show this device quantity of the stored conditions (default: F_hz and "
+        "S_n_per_m where the muscle has conditions)",
+    )  # fmt: skip
     p.add_argument("--plot", default=None, metavar="OUT.png", help="also draw the history")
     add_json(p)
     p.set_defaults(func=run_history)
@@ -301,16 +312,29 @@ def run_history(args: argparse.Namespace) -> int:
     if args.json:
         print_json(hist.to_dict())
         return 0
+    has_conditions = any(r.kind == "condition" for r in hist.rows)
+    shown = [args.quantity] if args.quantity else (
+        ["F_hz", "S_n_per_m"] if has_conditions else [])  # fmt: skip
     rows = [
-        [r.session, r.source, r.model or "-", _summ(r.Pi_d), _summ(r.Pi_T),
+        [r.session, r.source if r.kind != "condition" else "device condition",
+         r.model or "-", _summ(r.Pi_d), _summ(r.Pi_T),
+         *(_device_summ(r, q) for q in shown),
          f"{r.n_taps['relaxed']}/{r.n_taps['tensed']}",
          "-" if r.converged is None else ("yes" if r.converged else "NO")]
         for r in hist.rows
     ]  # fmt: skip
     print(f"{_muscle_label(hist.subject, hist.muscle, hist.side)}: {len(rows)} session(s)")
-    print(format_table(rows, ["session", "source", "model", "Pi_d", "Pi_T", "taps r/t",
-                              "converged"]))  # fmt: skip
-    pairs = sorted({(r.reference, r.loaded) for r in hist.rows if r.reference})
+    print(format_table(rows, ["session", "source", "model", "Pi_d", "Pi_T", *shown,
+                              "taps r/t", "converged"]))  # fmt: skip
+    for r in hist.rows:
+        if r.device and "delta_F_hz" in r.device:
+            print(f"{r.session}: pair dF_hz {summary_text(r.device['delta_F_hz'], 3)}, "
+                  f"P(F loaded > reference) = {fmt(r.device['p_loaded_gt_reference_F_hz'], 3)}"
+                  + (f"; dS_n_per_m {summary_text(r.device['delta_S_n_per_m'], 3)}, "
+                     "P(S loaded > reference) = "
+                     f"{fmt(r.device['p_loaded_gt_reference_S_n_per_m'], 3)}"
+                     if "delta_S_n_per_m" in r.device else ""))  # fmt: skip
+    pairs = sorted({(r.reference, r.loaded) for r in hist.rows if r.loaded})
     for ref, load in pairs:
         print(f"device export: reference {ref} -> loaded {load}")
     if args.plot:
@@ -320,6 +344,12 @@ def run_history(args: argparse.Namespace) -> int:
 
 def _summ(s: Any) -> str:
     return "-" if s is None else summary_text(s.to_dict())
+
+
+def _device_summ(row: Any, quantity: str) -> str:
+    """A condition row's device quantity: posterior mean ± sd [95 % interval]."""
+    v = (row.quantities or {}).get(quantity)
+    return "-" if v is None or not v.dof > 0 else summary_text(v.posterior.to_dict())
 
 
 def _register_export(dbsub: argparse._SubParsersAction) -> None:
@@ -353,20 +383,28 @@ def _register_compare(dbsub: argparse._SubParsersAction) -> None:
     p = _add_parser(
         dbsub,
         "compare",
-        help="posterior probability that Pi_T / Pi_d changed between two sessions",
+        help="posterior probability that a muscle's F, S, D, R, C, Pi_T or Pi_d changed",
         description=(
-            "The posterior probability that Pi_T (and/or Pi_d) of a muscle changed by more\n"
-            "than a relative threshold between sessions A (--from) and B (--to):\n"
-            "P(|X_B/X_A - 1| > t), P(X_B > X_A(1+t)), P(X_B < X_A(1-t)), each with its\n"
-            "Monte Carlo standard error, and the posterior of the ratio X_B/X_A with its\n"
-            "95 % HDI. The two sessions' posteriors are taken as independent; the\n"
-            "probabilities use all pairs of the stored draws, the ratio draws paired after\n"
-            "a random permutation (--seed). Sessions are given as stored or by a unique\n"
-            "prefix such as a date."
+            "The posterior probability that the true underlying value X of a quantity of a\n"
+            "muscle (Pi_T, Pi_d of its analyses, or the device's F_hz, S_n_per_m, D, R_ms,\n"
+            "C of its stored conditions) changed by more than a relative threshold between\n"
+            "sessions A (--from) and B (--to): P(|X_B/X_A - 1| > t), P(X_B > X_A(1+t)),\n"
+            "P(X_B < X_A(1-t)), each with its Monte Carlo standard error, the posterior of\n"
+            "the ratio X_B/X_A and of the change X_B - X_A with their 95 % HDIs. Each\n"
+            "session's posterior is widened by the site's between-session variance (the\n"
+            "SEM of reliability studies), estimated from every subject's sessions of the\n"
+            "site in the store, or a published prior where they are too few (said in the\n"
+            "output), or --mdc95 of a reliability study; the output says whether the change\n"
+            "exceeds the site's MDC95. --threshold 0 gives P(increase) and P(decrease).\n"
+            "--no-calibration compares the posteriors as they are. Sessions are given as\n"
+            "stored or by a unique prefix such as a date."
         ),
         epilog=(
             "bayesmuscle db compare --db cohort.sqlite --subject S01 --muscle gastrocnemius "
-            "--side L \\\n    --from 2024-05-01 --to 2024-05-08 --threshold 0.1 --json"
+            "--side L \\\n    --from 2024-05-01 --to 2024-05-08 --threshold 0.1 --json\n"
+            'bayesmuscle db compare --db cohort.sqlite --subject S01 --muscle "Gastrocnemius '
+            'Central Gastrocnemius" \\\n    --side L --from 2026-03-16 --to 2026-03-23 '
+            "--quantity F_hz --threshold 0"
         ),
     )
     _add_db(p)
@@ -378,8 +416,19 @@ def _register_compare(dbsub: argparse._SubParsersAction) -> None:
         help="relative change, e.g. 0.1 for 10 %% (default 0.1)",
     )  # fmt: skip
     p.add_argument(
-        "--quantity", choices=("Pi_T", "Pi_d", "both"), default="both",
-        help="what to compare (default both)",
+        "--quantity", choices=(*DEVICE_QUANTITIES, "Pi_T", "Pi_d", "both"), default="both",
+        help="what to compare: a device quantity of the stored conditions, or Pi_T / Pi_d "
+        "of the analyses ('both', the default)",
+    )  # fmt: skip
+    p.add_argument(
+        "--mdc95", type=float, default=None, metavar="X",
+        help="the site's MDC95 of the quantity from a reliability study (its unit), "
+        "instead of the store's repeated sessions",
+    )  # fmt: skip
+    p.add_argument(
+        "--no-calibration", dest="calibrate", action="store_false",
+        help="compare the sessions' posteriors as they are (within-session uncertainty "
+        "only, no between-session variance)",
     )  # fmt: skip
     p.add_argument(
         "--model", choices=MODELS, default=None,
@@ -394,19 +443,25 @@ def _register_compare(dbsub: argparse._SubParsersAction) -> None:
 def run_compare(args: argparse.Namespace) -> int:
     """Print the change probabilities."""
     qs = ("Pi_T", "Pi_d") if args.quantity == "both" else (args.quantity,)
+    if args.mdc95 is not None and len(qs) != 1:
+        raise InputError("--mdc95", "applies to one quantity", "give --quantity too")
     cmp_ = store.compare_sessions(
         args.db, args.subject, args.muscle, args.from_, args.to, side=args.side,
         quantities=qs, threshold=args.threshold, model=args.model,
-        source=_source(args), rng=args.seed,
+        source=_source(args), calibrate=args.calibrate, mdc95=args.mdc95, rng=args.seed,
     )  # fmt: skip
     if args.json:
         print_json(cmp_.to_dict())
         return 0
     t = args.threshold
-    print(f"{_muscle_label(cmp_.subject, cmp_.muscle, cmp_.side)} ({cmp_.model} model): "
-          f"{cmp_.from_session} (analysis {cmp_.from_analysis}) -> {cmp_.to_session} "
-          f"(analysis {cmp_.to_analysis})")  # fmt: skip
-    if cmp_.source != store.SOURCES[0]:
+    what = "condition" if cmp_.kind == "condition" else "analysis"
+    model = f" ({cmp_.model} model)" if cmp_.model else ""
+    print(f"{_muscle_label(cmp_.subject, cmp_.muscle, cmp_.side)}{model}: "
+          f"{cmp_.from_session} ({what} {cmp_.from_analysis}) -> {cmp_.to_session} "
+          f"({what} {cmp_.to_analysis})")  # fmt: skip
+    if cmp_.kind == "condition":
+        print(f"device condition: {cmp_.reference}")
+    elif cmp_.source != store.SOURCES[0]:
         print(f"device export: reference {cmp_.reference} -> loaded {cmp_.loaded}")
     rows = [
         [q, _summ(c.from_summary), _summ(c.to_summary), _summ(c.ratio),
@@ -418,6 +473,17 @@ def run_compare(args: argparse.Namespace) -> int:
     print(format_table(rows, ["quantity", "from", "to", "ratio to/from",
                               f"P(|change| > {pct})", f"P(up > {pct})",
                               f"P(down > {pct})"]))  # fmt: skip
+    for q, c in cmp_.changes.items():
+        if c.calibration:
+            cal = c.calibration
+            verdict = "exceeds" if c.exceeds_mdc95 else "does not exceed"
+            print(
+                f"{q}: true-value change {summary_text(c.change.to_dict(), 3)}; "
+                f"{verdict} the site's MDC95 {fmt(c.mdc95.mean, 3)}; between-session "
+                f"sd {summary_text(cal['between_session_sd'], 3)}, {cal['detail']}"
+            )
+        else:
+            print(f"{q}: posteriors compared as they are (no between-session variance)")
     if not all(cmp_.converged):
         print("warning: an analysis compared did not converge", file=sys.stderr)
     return 0

@@ -148,8 +148,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--db",
         metavar="PATH",
-        help="store the reference/loaded pairs in this store (made by 'bayesmuscle db init'); "
-        "each pair's site is its muscle, its measurement date its session",
+        help="store every condition (the device's F, S, D, R, C) and every reference/loaded "
+        "pair in this store (made by 'bayesmuscle db init'); a site is a muscle, a "
+        "measurement date a session",
+    )
+    p.add_argument(
+        "--device-only",
+        action="store_true",
+        help="only the device's own quantities per condition (closed form, fast): no "
+        "decrement/frequency posteriors and no pairs",
     )
     add_seed(p)
     add_json(p)
@@ -160,6 +167,12 @@ def run(args: argparse.Namespace) -> int:
     """Analyse the export and print the tables."""
     if args.workers < 1:
         raise InputError("--workers", "must be at least 1", "give a positive number")
+    if args.device_only and (args.pair_by or args.reference or args.loaded):
+        raise InputError(
+            "--device-only",
+            "has no pairs",
+            "leave out --pair-by/--reference/--loaded, or --device-only",
+        )
     if args.db:
         from ..store import store_info  # imported here: the store is optional
 
@@ -175,6 +188,7 @@ def run(args: argparse.Namespace) -> int:
         workers=args.workers,
         encoding=args.encoding,
         dayfirst=args.dayfirst,
+        fit=not args.device_only,
         rng=args.seed,
     )
     print_notes(result.notes, result.dropped)
@@ -198,6 +212,11 @@ def run(args: argparse.Namespace) -> int:
         print_json({**result.to_dict(), "shared_alpha": check, **extra})
         return 0
     c = result.conditions
+    if args.device_only:
+        _print_device_table(c)
+        if stored is not None:
+            print(_stored_text(stored))
+        return 0
     rows = [
         (
             r.subject,
@@ -284,30 +303,56 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _print_device_table(c) -> None:
+    """The device quantities of every condition (``--device-only``)."""
+
+    def post(r, q: str) -> str:
+        m, lo, hi = (getattr(r, f"{q}_posterior_{k}") for k in ("mean", "hdi95_low", "hdi95_high"))
+        return "-" if m != m else f"{m:.4g} [{lo:.4g}, {hi:.4g}]"
+
+    qs = ("F_hz", "S_n_per_m", "D", "R_ms", "C")
+    rows = [
+        (
+            r.subject,
+            r.object,
+            r.side,
+            r.pattern or r.state,
+            r.date or "-",
+            r.n_taps,
+            *(post(r, q) for q in qs),
+        )
+        for r in c.itertuples()
+    ]
+    print("Conditions: the device's quantities (posterior mean of the true value [95 % HDI])")
+    print(format_table(rows, ["subject", "object", "side", "condition", "date", "taps", *qs]))
+
+
 def _stored_text(stored) -> str:
     """What ``--db`` stored (a :class:`~bayesmuscle.store.ExportStoreResult`)."""
     lines = [
         f"\nStore {stored.db}: {stored.added} pair analysis(es) added, "
-        f"{stored.already_stored} already stored (export SHA-256 "
+        f"{stored.already_stored} already stored; {stored.conditions_added} condition(s) "
+        f"added, {stored.conditions_already_stored} already stored (export SHA-256 "
         f"{stored.export_sha256[:12]}...)"
     ]
-    if stored.unpaired:
-        lines.append(f"{stored.unpaired} condition(s) without a pair were not stored")
     rows = [
-        (r.subject, r.muscle, r.side or "-", r.session, r.status, r.analysis_id)
+        (r.subject, r.muscle, r.side or "-", r.session, "pair", r.status, r.analysis_id)
         for r in stored.rows
+    ] + [
+        (r.subject, r.muscle, r.side or "-", r.session, "condition", r.status, r.condition_id)
+        for r in stored.condition_rows
     ]
     if rows:
-        lines.append(format_table(rows, ["subject", "muscle", "side", "session", "status", "id"]))
-        r = stored.rows[0]
+        shown = rows[:20]
+        lines.append(
+            format_table(shown, ["subject", "muscle", "side", "session", "kind", "status", "id"])
+        )
+        if len(rows) > len(shown):
+            lines.append(f"... and {len(rows) - len(shown)} more")
+        r = stored.rows[0] if stored.rows else stored.condition_rows[0]
         side = f" --side {r.side}" if r.side else ""
         lines.append(
             f"see them with: bayesmuscle db history --db {shlex.quote(str(stored.db))} "
             f"--subject {shlex.quote(r.subject)} --muscle {shlex.quote(r.muscle)}{side}"
-        )
-    else:
-        lines.append(
-            "nothing stored: the analysis has no reference/loaded pairs "
-            "(give --pair-by, --reference and --loaded)"
         )
     return "\n".join(lines)

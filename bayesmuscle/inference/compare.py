@@ -20,6 +20,25 @@ Change detection (:func:`change_probability`, :func:`compare_sessions`)
     draws. The posterior of the ratio :math:`X_B/X_A` is summarised from draws
     paired after a random permutation of each session's draws (seeded ``rng``;
     ``min(n_A, n_B)`` pairs), with its 95 % HDI.
+
+Calibrated change (:func:`calibrated_change`)
+    A session's posterior describes that session's value :math:`\theta`, which
+    differs from the muscle's *true underlying value* :math:`x` by the
+    between-session variation :math:`\theta = x + \delta`, :math:`\delta \sim
+    N(0, \sigma_\delta^2)` (PHYSICS.md section 8: what reliability studies call
+    SEM and MDC; :mod:`bayesmuscle.reliability.change` estimates
+    :math:`\sigma_\delta^2` from repeated sessions or takes a published prior).
+    With a flat prior on :math:`x`, its posterior in a session is the session's
+    posterior convolved with :math:`N(0, \sigma_\delta^2)`; the two sessions share
+    :math:`\sigma_\delta^2`, whose own posterior is integrated over. The events of
+    :func:`change_probability` are then evaluated for :math:`x_A, x_B`: Monte Carlo
+    over ``n_draws`` joint draws :math:`(\theta_A, \theta_B, \sigma_\delta^2,
+    \delta_A, \delta_B)`; at ``threshold = 0`` Rao-Blackwellised,
+    :math:`P(x_B > x_A) = E[\Phi((\theta_B - \theta_A)/(\sqrt2\,\sigma_\delta))]`.
+    MCSE: the sd of the estimator's terms over the square root of the smaller of
+    ``n_draws`` and the ESS of each session's draws. On sessions of an unchanged
+    subject the 95 % interval of :math:`x_B - x_A` then excludes 0 in 5 % of
+    comparisons (fewer where :math:`\sigma_\delta^2` is uncertain).
 """
 
 from __future__ import annotations
@@ -34,7 +53,10 @@ from .._random import RNGLike, as_generator
 from ..errors import InputError
 from .sampling import Summary, arviz, summarize
 
-__all__ = ["Change", "change_probability"]
+__all__ = ["CALIBRATED_DRAWS", "Change", "calibrated_change", "change_probability"]
+
+#: Joint Monte Carlo draws of :func:`calibrated_change`.
+CALIBRATED_DRAWS = 40000
 
 
 class Change(NamedTuple):
@@ -58,6 +80,17 @@ class Change(NamedTuple):
     fraction_nonpositive_from : float
         Share of the draws of :math:`X_A` that are :math:`\le 0` (where a relative
         change means little; the events use :math:`|X_A|`).
+    change : Summary, optional
+        Posterior of :math:`x_B - x_A`, the change of the true underlying value
+        (calibrated changes; ``from_summary``/``to_summary`` stay the sessions' own
+        posteriors, ``true_from``/``true_to`` are those of :math:`x_A`, :math:`x_B`).
+    calibration : dict, optional
+        How the between-session variance was obtained (:func:`calibrated_change`).
+    mdc95 : Summary, optional
+        The site's MDC95 of the quantity.
+    exceeds_mdc95 : bool, optional
+        Whether the difference of the two sessions' posterior means exceeds the
+        posterior mean MDC95.
     """
 
     threshold: float
@@ -73,10 +106,34 @@ class Change(NamedTuple):
     n_from: int
     n_to: int
     fraction_nonpositive_from: float
+    change: Summary | None = None
+    calibration: dict[str, Any] | None = None
+    mdc95: Summary | None = None
+    exceeds_mdc95: bool | None = None
+    true_from: Summary | None = None
+    true_to: Summary | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-friendly dict (summaries as ``{"mean", "sd", "hdi95"}``)."""
-        return {
+        """JSON-friendly dict (summaries as ``{"mean", "sd", "hdi95"}``).
+
+        A calibrated change also has ``"change"``, ``"true_from"``, ``"true_to"``,
+        ``"calibration"``, ``"mdc95"`` and ``"exceeds_mdc95"``.
+        """
+        extra: dict[str, Any] = {}
+        if self.calibration is not None:
+
+            def d(x: Summary | None) -> dict[str, Any] | None:
+                return x.to_dict() if x is not None else None
+
+            extra = {
+                "change": d(self.change),
+                "true_from": d(self.true_from),
+                "true_to": d(self.true_to),
+                "calibration": dict(self.calibration),
+                "mdc95": d(self.mdc95),
+                "exceeds_mdc95": self.exceeds_mdc95,
+            }
+        return extra | {
             "threshold": self.threshold,
             "p_change": self.p_change,
             "p_increase": self.p_increase,
@@ -92,6 +149,26 @@ class Change(NamedTuple):
             "n_draws": {"from": self.n_from, "to": self.n_to},
             "fraction_nonpositive_from": self.fraction_nonpositive_from,
         }
+
+
+def _check_threshold(threshold: Any) -> float:
+    if not (
+        isinstance(threshold, int | float | np.floating)
+        and math.isfinite(threshold)
+        and threshold >= 0
+    ):
+        raise InputError(
+            "threshold", f"{threshold!r} is not a relative change >= 0", "give e.g. 0.1 for 10 %"
+        )
+    return float(threshold)
+
+
+def _ess(x: NDArray[np.float64]) -> float:
+    """Bulk ESS of (chains, draws) draws (their number for short or constant chains)."""
+    if x.shape[1] < 4 or float(np.std(x)) == 0.0:
+        return float(x.size)
+    e = float(np.asarray(arviz().ess(x, method="bulk")))
+    return min(e, float(x.size)) if math.isfinite(e) else float(x.size)
 
 
 def _chains(x: ArrayLike, what: str) -> NDArray[np.float64]:
@@ -143,15 +220,7 @@ def change_probability(
     -------
     Change
     """
-    if not (
-        isinstance(threshold, int | float | np.floating)
-        and math.isfinite(threshold)
-        and threshold >= 0
-    ):
-        raise InputError(
-            "threshold", f"{threshold!r} is not a relative change >= 0", "give e.g. 0.1 for 10 %"
-        )
-    t = float(threshold)
+    t = _check_threshold(threshold)
     a2, b2 = _chains(draws_from, "draws_from"), _chains(draws_to, "draws_to")
     a, b = a2.ravel(), b2.ravel()
     n, m = a.size, b.size
@@ -188,4 +257,98 @@ def change_probability(
         n,
         m,
         float(np.mean(a <= 0)),
+    )
+
+
+def calibrated_change(
+    draws_from: ArrayLike,
+    draws_to: ArrayLike,
+    between_var: ArrayLike,
+    threshold: float = 0.1,
+    *,
+    calibration: dict[str, Any] | None = None,
+    mdc95: Summary | None = None,
+    n_draws: int = CALIBRATED_DRAWS,
+    rng: RNGLike = None,
+) -> Change:
+    r"""Probability that the true underlying value changed (module docstring, "Calibrated").
+
+    Parameters
+    ----------
+    draws_from, draws_to : array_like
+        Posterior draws of the two sessions' values, ``(draws,)`` or ``(chains,
+        draws)``.
+    between_var : array_like
+        Draws of the between-session variance :math:`\sigma_\delta^2` [unit^2]
+        (a single value: known).
+    threshold : float, default 0.1
+        Relative change ``t >= 0``; 0 gives :math:`P(x_B > x_A)` and
+        :math:`P(x_B < x_A)`.
+    calibration : dict, optional
+        Where the variance comes from (stored in the result and its JSON).
+    mdc95 : Summary, optional
+        The site's MDC95, for :attr:`Change.exceeds_mdc95`.
+    n_draws : int
+        Joint Monte Carlo draws.
+    rng : numpy.random.Generator, int or None
+
+    Returns
+    -------
+    Change
+        ``from_summary``/``to_summary`` are the sessions' own posteriors,
+        ``true_from``/``true_to`` those of :math:`x_A`, :math:`x_B`, ``change`` that
+        of :math:`x_B - x_A`; ``ratio`` is :math:`x_B / x_A`.
+    """
+    t = _check_threshold(threshold)
+    a2, b2 = _chains(draws_from, "draws_from"), _chains(draws_to, "draws_to")
+    a, b = a2.ravel(), b2.ravel()
+    var = np.atleast_1d(np.asarray(between_var, dtype=float)).ravel()
+    if var.size == 0 or not np.all(np.isfinite(var)) or np.any(var < 0):
+        raise InputError(
+            "between_var", "needs finite draws >= 0", "give the between-session variance [unit^2]"
+        )
+    gen = as_generator(rng)
+    n = int(n_draws)
+    ta, tb = a[gen.integers(0, a.size, n)], b[gen.integers(0, b.size, n)]
+    s = np.sqrt(var[gen.integers(0, var.size, n)])
+    xa = ta + s * gen.standard_normal(n)
+    xb = tb + s * gen.standard_normal(n)
+    n_eff = max(min(float(n), _ess(a2), _ess(b2)), 2.0)
+    if t == 0.0:
+        from scipy.special import ndtr
+
+        scale = s * math.sqrt(2.0)
+        d = tb - ta
+        up = np.where(scale > 0, ndtr(d / np.where(scale > 0, scale, 1.0)), (d > 0) * 1.0)
+        dn = np.where(scale > 0, 1.0 - up, (d < 0) * 1.0)
+    else:
+        margin = t * np.abs(xa)
+        up, dn = (xb > xa + margin) * 1.0, (xb < xa - margin) * 1.0
+    out = []
+    for terms in (up + dn, up, dn):
+        sd = float(np.std(terms, ddof=1))
+        out.append((float(terms.mean()), sd / math.sqrt(n_eff)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = xb / xa
+    exceeds = None if mdc95 is None else bool(abs(float(b.mean() - a.mean())) > mdc95.mean)
+    return Change(
+        t,
+        out[0][0],
+        out[1][0],
+        out[2][0],
+        out[0][1],
+        out[1][1],
+        out[2][1],
+        summarize(ratio[np.isfinite(ratio)]),
+        summarize(a),
+        summarize(b),
+        a.size,
+        b.size,
+        float(np.mean(a <= 0)),
+        summarize(xb - xa),
+        dict(calibration or {}),
+        mdc95,
+        exceeds,
+        summarize(xa),
+        summarize(xb),
     )

@@ -52,6 +52,8 @@ __all__ = [
     "ROW_KEYS",
     "ReliabilityRow",
     "ReliabilityTable",
+    "check_design",
+    "multiscan_within_var",
     "plot_bland_altman",
     "reliability_table",
     "sessions_from_export",
@@ -225,6 +227,34 @@ def _visit_sessions(df, resolution, quantities):
     return out
 
 
+def multiscan_within_var(stats, site_keys, step: float):
+    r"""Known variance of each multiscan's mean: tap variance shrunk to the site's, over n.
+
+    Parameters
+    ----------
+    stats : pandas.DataFrame
+        One row per multiscan with ``var`` (of its taps, ddof 1; NaN with one tap),
+        ``count`` (taps) and the ``site_keys`` columns.
+    site_keys : sequence of str
+        The columns of a site (the pooled variance is the site's).
+    step : float
+        Rounding step of the quantity (floor ``step**2 / 12`` of the tap variance).
+
+    Returns
+    -------
+    pandas.Series
+        :math:`\tilde s^2 / n`, :math:`\tilde s^2 = ((n - 1) s^2 + \nu_0 s_p^2) /
+        (n - 1 + \nu_0)`, :math:`\nu_0` = :data:`POOLED_DOF`, :math:`s_p^2` the site's
+        pooled tap variance.
+    """
+    dof = (stats["count"] - 1).clip(lower=0)
+    ss = stats["var"].fillna(0.0) * dof
+    by = [stats[k] for k in site_keys]
+    pooled = ss.groupby(by).transform("sum") / dof.groupby(by).transform("sum").clip(lower=1)
+    s2 = ((ss + POOLED_DOF * pooled) / (dof + POOLED_DOF)).clip(lower=step**2 / 12.0)
+    return s2 / stats["count"]
+
+
 def _multiscan_sessions(df, resolution, quantities):
     """One session per multiscan (``by="multiscan"``), shrunk tap variances."""
     keys = [*SITE_KEYS, "state", "pattern", "date", "measurement_id", "operator"]
@@ -237,13 +267,7 @@ def _multiscan_sessions(df, resolution, quantities):
         d = df[np.isfinite(df[q])]
         st = d.groupby([*keys, "multiscan"], sort=True)[q].agg(["mean", "var", "count"])
         st = st.reset_index()
-        dof = (st["count"] - 1).clip(lower=0)
-        ss = st["var"].fillna(0.0) * dof
-        pooled = ss.groupby([st[k] for k in site_keys]).transform("sum") / (
-            dof.groupby([st[k] for k in site_keys]).transform("sum").clip(lower=1)
-        )
-        s2 = ((ss + POOLED_DOF * pooled) / (dof + POOLED_DOF)).clip(lower=step**2 / 12.0)
-        st = st.assign(within_var=s2 / st["count"])
+        st = st.assign(within_var=multiscan_within_var(st, site_keys, step))
         for row in st.to_dict(orient="records"):
             out.append(
                 {
@@ -327,11 +351,11 @@ def sessions_from_export(df, by: str = "date", pairs=None, quantities=DEVICE_QUA
     else:
         s["unit"] = s["subject"]
         s["occasion"] = s["operator"]
-    _check_design(s, by, source)
+    check_design(s, by, source)
     return s
 
 
-def _check_design(s, by: str, source: str) -> None:
+def check_design(s, by: str, source: str) -> None:
     """Refuse a design the data do not have, naming the one they allow."""
     if by == "rater" and not (s["operator"] != "").any():
         raise InputError(

@@ -17,13 +17,17 @@ One module per job (imports point down the list):
 * :mod:`~bayesmuscle.store.sessions` -- tap files (:func:`read_tap_file`) and
   adding a session with its analysis (:func:`add_session`, or
   :func:`store_analysis` with an analysis already made);
-* :mod:`~bayesmuscle.store.device` -- the reference/loaded pairs of a device
-  export (:func:`store_export`);
+* :mod:`~bayesmuscle.store.conditions` -- every condition of a device export and
+  its device quantities F, S, D, R, C (:func:`condition_muscle_name`);
+* :mod:`~bayesmuscle.store.device` -- the conditions and reference/loaded pairs of
+  a device export (:func:`store_export`);
 * :mod:`~bayesmuscle.store.queries` -- reading back: :func:`load_draws`,
   :func:`load_analysis`, :func:`history`, :func:`check_store`;
 * :mod:`~bayesmuscle.store.csv_export` -- :func:`export_csv`, one row per analysis;
+* :mod:`~bayesmuscle.store.repeated` -- a site's sessions across subjects: the
+  between-session variance and :func:`reliability_sessions`;
 * :mod:`~bayesmuscle.store.compare` -- :func:`compare_sessions` (the statistics
-  are :func:`bayesmuscle.inference.compare.change_probability`);
+  are :func:`bayesmuscle.inference.compare.calibrated_change`);
 * :mod:`~bayesmuscle.store.fatigue` -- a history as a probe series and its fatigue
   fit (:func:`history_series`, :func:`fit_history_fatigue`);
 * :mod:`~bayesmuscle.store.plot` -- :func:`plot_history`.
@@ -31,8 +35,9 @@ One module per job (imports point down the list):
 Every public name is importable from ``bayesmuscle.store``.
 """
 
-from ..inference.compare import Change, change_probability
+from ..inference.compare import Change, calibrated_change, change_probability
 from .compare import Comparison, compare_sessions
+from .conditions import StoredCondition, condition_muscle_name
 from .connection import (
     _TABLES,
     BUSY_TIMEOUT_S,
@@ -55,6 +60,7 @@ from .queries import (
     load_analysis,
     load_draws,
 )
+from .repeated import reliability_sessions
 from .schema import (
     _MIGRATIONS,
     _SCHEMA_V1,
@@ -96,13 +102,16 @@ __all__ = [
     "HistorySeries",
     "StoreCheck",
     "StoreInfo",
+    "StoredCondition",
     "StoredPair",
     "TapFile",
     "_tap_set_hash",
     "add_session",
+    "calibrated_change",
     "change_probability",
     "check_store",
     "compare_sessions",
+    "condition_muscle_name",
     "export_csv",
     "export_muscle_name",
     "fit_history_fatigue",
@@ -115,6 +124,7 @@ __all__ = [
     "plot_history",
     "posteriors_dir",
     "read_tap_file",
+    "reliability_sessions",
     "store_analysis",
     "store_export",
     "store_info",

@@ -208,7 +208,7 @@ class StoreInfo(NamedTuple):
     schema_version : int
     counts : dict of str to int
         Rows of ``subjects``, ``muscles``, ``sessions``, ``measurements``, ``analyses``,
-        ``device_analyses``.
+        ``device_analyses``, ``device_conditions``.
     created : bool
         Whether :func:`init_store` created it (``False``: it existed).
     """
@@ -229,7 +229,15 @@ class StoreInfo(NamedTuple):
         }
 
 
-_TABLES = ("subjects", "muscles", "sessions", "measurements", "analyses", "device_analyses")
+_TABLES = (
+    "subjects",
+    "muscles",
+    "sessions",
+    "measurements",
+    "analyses",
+    "device_analyses",
+    "device_conditions",
+)
 
 
 def _info(path: Path, conn: sqlite3.Connection, created: bool) -> StoreInfo:

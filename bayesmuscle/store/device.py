@@ -1,28 +1,32 @@
-"""Storing device exports: the reference/loaded pairs of an export analysis.
+"""Storing device exports: the conditions and reference/loaded pairs of an analysis.
 
 Why a module of its own: a device export (per-tap F and D, no raw signals) is
 stored differently from tap files, one row per condition pair in
 ``device_analyses`` (:func:`store_export`), under the muscle named after its site
-(:func:`export_muscle_name`).
+(:func:`export_muscle_name`), and one row per condition in ``device_conditions``
+(:mod:`~bayesmuscle.store.conditions`).
 
 Device exports (:func:`store_export`)
-    The result of :func:`bayesmuscle.export.analyze_export` (per-tap F and D, no raw
-    signals) is stored one row per reference/loaded **pair**; conditions without a
-    pair (fitted alone, without ``Pi_T``) are not stored. Each pair's muscle is its
-    site, named by :func:`export_muscle_name` (Object, Location and the words the
-    two Patterns share, e.g. ``"Lumbar Fascia Central F. TLB L2-3"`` for the pair
-    ``"F. TLB Prone L2-3"`` -> ``"F. TLB Sit. L2-3"``), with the side from the
-    export's Left/Right; its session is the subject's visit on the **date** of the
-    reference condition's measurement time (``2026-03-19T00:00:00``, the form
-    ``--session 2026-03-19`` gives; the earliest date if its taps span several), so
-    all pairs measured on one day share a session, and a session may hold tap files
-    too. A pair is identified by the export file's SHA-256, muscle, session, the two
-    conditions, model and seed (a unique index): storing the same export again adds
-    nothing. One export is one transaction: all its pairs are stored, or none.
-    :func:`history`, :func:`export_csv` and :func:`compare_sessions` include these
-    analyses, marked by their ``source`` (:data:`SOURCES`); their ids are those of
-    ``device_analyses`` (give ``source="device export"`` to :func:`load_draws` and
-    :func:`load_analysis`).
+    The result of :func:`bayesmuscle.export.analyze_export` (per-tap F and D, no
+    raw signals) is stored one row per reference/loaded **pair** (with its
+    posterior netCDF) and one row per **condition**, paired or not (the device's
+    F, S, D, R and C). Each pair's muscle is its site, named by
+    :func:`export_muscle_name` (Object, Location and the words the two Patterns
+    share, e.g. ``"Lumbar Fascia Central F. TLB L2-3"`` for the pair ``"F. TLB
+    Prone L2-3"`` -> ``"F. TLB Sit. L2-3"``), with the side from the export's
+    Left/Right; its session is the subject's visit on the reference condition's
+    date (``2026-03-19T00:00:00``, the form ``--session 2026-03-19`` gives; a
+    condition is one date), so all pairs measured on one day share a session, and
+    a session may hold tap files too. A pair is identified by the export file's
+    SHA-256, muscle, session, the two conditions, the reference's measurement ID
+    and operator, model and seed (a unique index): storing the same export again
+    adds nothing. One export is one transaction: all its pairs and conditions are
+    stored, or none. The export is checked to be the file analysed (the SHA-256 of
+    the bytes the analysis read; for a table made by hand, its conditions and tap
+    counts). :func:`history`, :func:`export_csv` and :func:`compare_sessions`
+    include these analyses, marked by their ``source`` (:data:`SOURCES`); their ids
+    are those of ``device_analyses`` (give ``source="device export"`` to
+    :func:`load_draws` and :func:`load_analysis`).
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ from .._version import __version__
 from ..errors import InputError
 from ..inference.state import StateResult
 from ..recording import read_device_export
+from .conditions import StoredCondition, _plan_conditions, _store_conditions
 from .connection import (
     _check_file,
     _now,
@@ -157,9 +162,12 @@ class ExportStoreResult(NamedTuple):
     pairs : int
         Reference/loaded pairs of the analysis (``added + already_stored``).
     unpaired : int
-        Conditions of the analysis without a pair, not stored.
+        Conditions of the analysis without a pair (stored as conditions).
     rows : tuple of StoredPair
         The pairs, in the order of the analysis' ``pairs`` table.
+    conditions_added, conditions_already_stored : int
+        Conditions (:mod:`~bayesmuscle.store.conditions`) stored now, and before.
+    condition_rows : tuple of StoredCondition
     """
 
     db: Path
@@ -169,6 +177,9 @@ class ExportStoreResult(NamedTuple):
     pairs: int
     unpaired: int
     rows: tuple[StoredPair, ...]
+    conditions_added: int = 0
+    conditions_already_stored: int = 0
+    condition_rows: tuple[StoredCondition, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly dict (the ``"db"`` object of ``bayesmuscle myoton --db --json``)."""
@@ -180,6 +191,9 @@ class ExportStoreResult(NamedTuple):
             "pairs": self.pairs,
             "unpaired": self.unpaired,
             "rows": [r.to_dict() for r in self.rows],
+            "conditions_added": self.conditions_added,
+            "conditions_already_stored": self.conditions_already_stored,
+            "conditions": [r.to_dict() for r in self.condition_rows],
         }
 
 
@@ -198,58 +212,78 @@ class _DevicePair(NamedTuple):
     n_taps_loaded: int
     pi_t_device: float | None
     result: StateResult
+    measurement_id: str
+    operator: str
+    device_summaries: str
 
 
-def _export_conditions(source: str | os.PathLike[str]) -> tuple[str, dict[tuple, tuple]]:
-    """SHA-256 of an export file and ``{condition key: (n_taps, date or None)}``."""
+_FIX = "give the export file the analysis was made from (or analyse it again)"
+
+
+def _check_source_file(analysis, source: str) -> str:
+    """The SHA-256 of the export file, checked to be the file the analysis read.
+
+    An analysis that read the file carries the SHA-256 of the bytes it read; one of
+    a table made by hand is checked by reading the file again and comparing its
+    conditions and tap counts.
+    """
+    from ..export import CONDITION_KEYS, condition_keys
+
+    content = _read_bytes(Path(source), "give the export file that was analysed")
+    sha = hashlib.sha256(content).hexdigest()
+    analysed = analysis.source.get("sha256") if hasattr(analysis, "source") else None
+    if analysed is not None:
+        if analysed != sha:
+            raise InputError(source, "is not the file the analysis read (its bytes differ)", _FIX)
+        return sha
+    df = condition_keys(read_device_export(source))
+    counts = df.groupby(list(CONDITION_KEYS)).size().to_dict()
+    for key, values in analysis.device.items():
+        n = next(iter(values.values())).n_taps
+        what = f"{source}: {' '.join(v for v in key if v)}"
+        if key not in counts:
+            raise InputError(what, "the file has no taps of this condition", _FIX)
+        if counts[key] != n:
+            raise InputError(
+                what, f"the file has {counts[key]} taps of it, the analysis {n}", _FIX
+            )
+    return sha
+
+
+def _pair_device_summaries(row: Mapping[str, Any]) -> str:
+    """JSON of a pair's loaded-minus-reference F and S and P(loaded > reference)."""
+    out: dict[str, Any] = {}
+    for q in ("F_hz", "S_n_per_m"):
+        vals = [row.get(f"delta_{q}_{c}") for c in ("mean", "sd", "hdi95_low", "hdi95_high")]
+        if all(v is not None and math.isfinite(float(v)) for v in vals):
+            lo, hi = float(vals[2]), float(vals[3])
+            out[f"delta_{q}"] = {"mean": float(vals[0]), "sd": float(vals[1]), "hdi95": [lo, hi]}
+            out[f"p_loaded_gt_reference_{q}"] = float(row[f"p_loaded_gt_reference_{q}"])
+    return json.dumps(out, allow_nan=False)
+
+
+def _plan_export(analysis, source: str) -> list[_DevicePair]:
+    """The pairs of an :class:`~bayesmuscle.export.ExportAnalysis`, checked."""
     from ..export import CONDITION_KEYS
 
-    p = Path(source)
-    content = _read_bytes(p, "give the export file that was analysed")
-    df = read_device_export(p)
-    for col in CONDITION_KEYS:
-        if col not in df.columns:
-            df = df.assign(**{col: ""})
-    df = df.assign(**{c: df[c].fillna("").astype(str) for c in CONDITION_KEYS})
-    out = {}
-    for key, g in df.groupby(list(CONDITION_KEYS), sort=False):
-        t = g["measurement_time"].min() if "measurement_time" in g else None
-        day = None if t is None or t != t else t.normalize().to_pydatetime()  # NaT != NaT
-        out[tuple(key)] = (len(g), day)
-    return hashlib.sha256(content).hexdigest(), out
-
-
-def _plan_export(analysis, conditions: Mapping[tuple, tuple], source: str) -> list[_DevicePair]:
-    """The pairs of an :class:`~bayesmuscle.export.ExportAnalysis`, checked against its file."""
-    fix = "give the export file the analysis was made from"
     planned = []
     pairs = analysis.pairs
-    for row in [] if len(pairs) == 0 else pairs.to_dict(orient="records"):
-        site = tuple(str(row[k]) for k in ("subject", "object", "location", "side"))
-        ref = (*site, str(row["reference_state"]), str(row["reference_pattern"]))
-        load = (*site, str(row["loaded_state"]), str(row["loaded_pattern"]))
+    keys = list(getattr(analysis, "pair_keys", ()))
+    records = [] if len(pairs) == 0 else pairs.to_dict(orient="records")
+    if len(keys) != len(records):
+        raise ValueError("the analysis' pair_keys do not match its pairs table")
+    for row, (ref, load) in zip(records, keys, strict=True):
         result = analysis.results.get((ref, load))
         if not isinstance(result, StateResult):
             raise ValueError(f"the analysis has no StateResult for the pair {ref} -> {load}")
-        subject, obj, location, side = site
+        k = dict(zip(CONDITION_KEYS, ref, strict=True))
+        subject, obj, location, side = k["subject"], k["object"], k["location"], k["side"]
         what = (
             f"{source}: {subject} {obj} {location} {side} "
-            f"{_condition_label(*ref[4:])} -> {_condition_label(*load[4:])}"
+            f"{_condition_label(*ref[4:6])} -> {_condition_label(*load[4:6])}"
         )
-        for key, n_col in ((ref, "n_taps_reference"), (load, "n_taps_loaded")):
-            if key not in conditions:
-                raise InputError(
-                    what, f"the file has no taps of {_condition_label(*key[4:])}", fix
-                )
-            if conditions[key][0] != int(row[n_col]):
-                raise InputError(
-                    what,
-                    f"the file has {conditions[key][0]} taps of "
-                    f"{_condition_label(*key[4:])}, the analysis {row[n_col]}",
-                    fix,
-                )
-        day = conditions[ref][1]
-        if day is None:
+        day = k["date"]
+        if not day:
             raise InputError(
                 what,
                 "the reference condition has no measurement time",
@@ -263,7 +297,7 @@ def _plan_export(analysis, conditions: Mapping[tuple, tuple], source: str) -> li
                 f"side {side!r} is not Left or Right",
                 "give Left, Right (or nothing) as the Side",
             ) from None
-        muscle = export_muscle_name(obj, location, ref[5], load[5])
+        muscle = export_muscle_name(obj, location, k["pattern"], load[5])
         pi_t_device = row.get("Pi_T_device")
         pi_t_device = (
             float(pi_t_device)
@@ -278,12 +312,15 @@ def _plan_export(analysis, conditions: Mapping[tuple, tuple], source: str) -> li
                 parse_session_time(day)[0],
                 obj,
                 location,
-                *ref[4:],
-                *load[4:],
+                *ref[4:6],
+                *load[4:6],
                 int(row["n_taps_reference"]),
                 int(row["n_taps_loaded"]),
                 pi_t_device,
                 result,
+                k["measurement_id"],
+                k["operator"],
+                _pair_device_summaries(row),
             )
         )
     return planned
@@ -295,7 +332,7 @@ _DEVICE_IDENTITY = (
     "WHERE su.name = ? AND mu.name = ? AND mu.side = ? AND s.timestamp = ? "
     "AND d.export_sha256 = ? AND d.object = ? AND d.location = ? AND d.reference_state = ? "
     "AND d.reference_pattern = ? AND d.loaded_state = ? AND d.loaded_pattern = ? "
-    "AND d.model = ? AND d.seed IS ?"
+    "AND d.measurement_id = ? AND d.operator = ? AND d.model = ? AND d.seed IS ?"
 )
 
 
@@ -315,6 +352,8 @@ def _device_existing(conn, sha: str, p: _DevicePair, model: str, seed: int | Non
             p.reference_pattern,
             p.loaded_state,
             p.loaded_pattern,
+            p.measurement_id,
+            p.operator,
             model,
             seed,
         ),
@@ -339,8 +378,9 @@ def _insert_device_analysis(
         "INSERT INTO device_analyses (subject_id, muscle_id, session_id, export_sha256, "
         "export_path, object, location, reference_state, reference_pattern, loaded_state, "
         "loaded_pattern, n_taps_reference, n_taps_loaded, model, seed, package_version, "
-        "created, summaries, converged, pi_t_device, posterior_path) "
-        "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        "created, summaries, converged, pi_t_device, posterior_path, measurement_id, "
+        "operator, device_summaries) "
+        "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
         (
             sid,
             mid,
@@ -363,6 +403,9 @@ def _insert_device_analysis(
             int(bool(p.result.converged)),
             p.pi_t_device,
             f"{folder.name}/.inserting-{uuid.uuid4().hex}",
+            p.measurement_id,
+            p.operator,
+            p.device_summaries,
         ),
     )
     analysis_id = int(cur.lastrowid)
@@ -378,19 +421,18 @@ def store_export(
     source: str | os.PathLike[str],
     seed: int | None,
 ) -> ExportStoreResult:
-    """Store the reference/loaded pairs of a device-export analysis.
+    """Store the conditions and reference/loaded pairs of a device-export analysis.
 
     Each pair of ``export_analysis.pairs`` becomes one row of ``device_analyses``
     with its :class:`~bayesmuscle.inference.state.StateResult` (summaries as JSON,
     posterior as netCDF), under its subject, its site as the muscle
     (:func:`export_muscle_name`, side ``L``/``R`` from the export's Left/Right) and
     the session of the reference condition's measurement date (module docstring,
-    "Device exports"). Subjects, muscles and sessions are created if new.
-    **Conditions without a pair are not stored** (they have no ``Pi_T``, and the
-    ``analyses`` rows of the tap path need both states); they are counted in
-    ``unpaired``.
+    "Device exports"). **Every condition**, paired or not, becomes one row of
+    ``device_conditions`` (:mod:`~bayesmuscle.store.conditions`: F, S, D, R, C) under
+    its own site and date. Subjects, muscles and sessions are created if new.
 
-    The whole export is one transaction: either every new pair is stored or, on any
+    The whole export is one transaction: either every new row is stored or, on any
     error, none is and their netCDF files are removed. The posteriors are written
     before the transaction (``.pending-<uuid>.nc``) and renamed into place inside it,
     as in :func:`add_session`. Pairs already stored from the same file (SHA-256 of
@@ -404,9 +446,8 @@ def store_export(
     export_analysis : bayesmuscle.export.ExportAnalysis
         The result of :func:`~bayesmuscle.export.analyze_export`.
     source : str or path-like
-        The export file that was analysed: it is hashed, stored as the export path,
-        and read again for the measurement dates and to check that its conditions
-        and tap counts are those analysed.
+        The export file that was analysed: it is hashed (and must be the bytes the
+        analysis read) and stored as the export path.
     seed : int or None
         The ``rng`` seed given to ``analyze_export`` (``None``: unseeded), recorded.
         Each pair's fit used a child stream of it, which also depends on which
@@ -419,9 +460,9 @@ def store_export(
     Raises
     ------
     InputError
-        For a missing or bad store, an unreadable or bad export file, a file whose
-        conditions or tap counts differ from the analysis', a reference condition
-        without a measurement time, a side that is not Left/Right, a bad seed.
+        For a missing or bad store, an unreadable or bad export file, a file that is
+        not the one analysed, a condition without a measurement time, a side that is
+        not Left/Right, a bad seed.
         Nothing is stored then.
     """
     path = _check_file(db)
@@ -432,8 +473,9 @@ def store_export(
     _check_model(model)
     seed = _check_seed(seed)
     source = str(source)
-    sha, conditions = _export_conditions(source)
-    planned = _plan_export(export_analysis, conditions, source)
+    sha = _check_source_file(export_analysis, source)
+    planned = _plan_export(export_analysis, source)
+    planned_conditions = _plan_conditions(export_analysis, source)
     cond = export_analysis.conditions
     unpaired = (
         int((~cond["paired"].astype(bool)).sum()) if len(cond) and "paired" in cond.columns else 0
@@ -460,6 +502,7 @@ def store_export(
                     )
                     finals.append(final)
                     done.append((analysis_id, "added"))
+                stored_conditions = _store_conditions(conn, sha, source, planned_conditions)
                 rows = []
                 for p, (analysis_id, status) in zip(planned, done, strict=True):
                     rel, conv = conn.execute(
@@ -481,8 +524,18 @@ def store_export(
                         )
                     )
             added = sum(r.status == "added" for r in rows)
+            c_added = sum(r.status == "added" for r in stored_conditions)
             return ExportStoreResult(
-                path, sha, added, len(rows) - added, len(rows), unpaired, tuple(rows)
+                path,
+                sha,
+                added,
+                len(rows) - added,
+                len(rows),
+                unpaired,
+                tuple(rows),
+                c_added,
+                len(stored_conditions) - c_added,
+                tuple(stored_conditions),
             )
         except BaseException:
             for f in finals:  # the transaction was rolled back: its netCDFs go too

@@ -23,6 +23,8 @@ from numpy.typing import NDArray
 from ..errors import InputError
 from ..inference.sampling import Summary, load_netcdf
 from ..inference.state import StateResult, load_state_result
+from ..reliability.session import SessionValue
+from .conditions import condition_values
 from .connection import _open, posteriors_dir
 from .names import (
     _check_model,
@@ -184,7 +186,18 @@ class HistoryRow(NamedTuple):
     source : str, default "taps"
         ``"taps"`` or ``"device export"`` (:data:`SOURCES`).
     reference, loaded : str or None
-        For a device export: the conditions paired, ``"State / Pattern"``.
+        For a device export: the conditions paired, ``"State / Pattern"`` (for a
+        device condition: the condition, ``loaded`` None).
+    kind : str, default "analysis"
+        ``"analysis"`` (tap or pair analysis) or ``"condition"`` (a stored device
+        condition: ``analysis_id`` is its id in ``device_conditions``).
+    quantities : dict of str to SessionValue, optional
+        A condition's device quantities (F_hz, S_n_per_m, D, R_ms, C).
+    device : dict, optional
+        A pair's loaded-minus-reference ``delta_F_hz`` and ``delta_S_n_per_m``
+        (SUMMARY dicts) and ``p_loaded_gt_reference_F_hz`` / ``_S_n_per_m``.
+    measurement_id, operator : str
+        Of a device export's (reference) condition.
     """
 
     session: str
@@ -199,6 +212,11 @@ class HistoryRow(NamedTuple):
     source: str = "taps"
     reference: str | None = None
     loaded: str | None = None
+    kind: str = "analysis"
+    quantities: dict[str, SessionValue] | None = None
+    device: dict[str, Any] | None = None
+    measurement_id: str = ""
+    operator: str = ""
 
     @property
     def timestamp(self) -> datetime:
@@ -220,6 +238,15 @@ class HistoryRow(NamedTuple):
             "source": self.source,
             "reference": self.reference,
             "loaded": self.loaded,
+            "kind": self.kind,
+            "quantities": (
+                {q: v.to_dict() for q, v in self.quantities.items()}
+                if self.quantities is not None
+                else None
+            ),
+            "device": self.device,
+            "measurement_id": self.measurement_id,
+            "operator": self.operator,
         }
 
 
@@ -256,8 +283,8 @@ def _latest_device(conn, sesid: int, mid: int, model: str | None, pair: tuple | 
     """The latest device-export analysis of a session and muscle (of a model and pair)."""
     sql = (
         "SELECT id, model, seed, converged, summaries, reference_state, reference_pattern, "
-        "loaded_state, loaded_pattern, n_taps_reference, n_taps_loaded "
-        "FROM device_analyses WHERE session_id = ? AND muscle_id = ?"
+        "loaded_state, loaded_pattern, n_taps_reference, n_taps_loaded, device_summaries, "
+        "measurement_id, operator FROM device_analyses WHERE session_id = ? AND muscle_id = ?"
     )
     args: tuple = (sesid, mid)
     if model is not None:
@@ -325,7 +352,43 @@ def _device_history(conn, mid: int, model: str | None) -> list[HistoryRow]:
         any_ = a if a is not None else _latest_device(conn, sesid, mid, None)
         n_taps = {"relaxed": int(any_[9]), "tensed": int(any_[10]), "probe": 0}
         ref, load = _condition_label(any_[5], any_[6]), _condition_label(any_[7], any_[8])
-        rows.append(_history_row(ts, notes, n_taps, a, SOURCES[1], ref, load))
+        row = _history_row(ts, notes, n_taps, a, SOURCES[1], ref, load)
+        dev = json.loads(any_[11]) if any_[11] else None
+        rows.append(row._replace(device=dev, measurement_id=any_[12], operator=any_[13]))
+    return rows
+
+
+def _condition_history(conn, mid: int) -> list[HistoryRow]:
+    """One row per stored device condition of the muscle (its device quantities)."""
+    rows = []
+    for ts, notes, cid, state, pattern, mid_, operator, n, summ in conn.execute(
+        "SELECT s.timestamp, s.notes, d.id, d.state, d.pattern, d.measurement_id, d.operator, "
+        "d.n_taps, d.summaries FROM device_conditions d JOIN sessions s ON s.id = "
+        "d.session_id WHERE d.muscle_id = ? ORDER BY d.id",
+        (mid,),
+    ):
+        post = json.loads(summ).get("posterior") or {}
+        rows.append(
+            HistoryRow(
+                ts,
+                notes,
+                {"relaxed": int(n), "tensed": 0, "probe": 0},
+                int(cid),
+                None,
+                None,
+                post.get("converged"),
+                None,
+                None,
+                SOURCES[1],
+                _condition_label(state, pattern),
+                None,
+                "condition",
+                condition_values(summ),
+                None,
+                mid_,
+                operator,
+            )
+        )
     return rows
 
 
@@ -338,7 +401,7 @@ def history(
     model: str | None = None,
     source: str | None = None,
 ) -> History:
-    """``Pi_d`` and ``Pi_T`` of every session of a muscle, oldest first.
+    """``Pi_d``, ``Pi_T`` and the device quantities of every session of a muscle, oldest first.
 
     Parameters
     ----------
@@ -357,8 +420,9 @@ def history(
         One row per session and source (a session with tap files and a device-export
         analysis of the muscle has two rows, the tap row first), from the latest
         analysis of that source; sessions with taps but no analysis have ``None``
-        summaries. Give ``source`` for one value per session (for
-        :func:`history_series`).
+        summaries. Stored device conditions of the muscle add one row each
+        (``kind="condition"``, their F, S, D, R, C in ``quantities``). Give
+        ``source`` for one value per session (for :func:`history_series`).
     """
     _check_model(model, allow_none=True)
     source = _check_source(source)
@@ -369,7 +433,8 @@ def history(
             rows += _taps_history(conn, mid, model)
         if source in (None, SOURCES[1]):
             rows += _device_history(conn, mid, model)
-    rows.sort(key=lambda r: (_time_key(r.session), SOURCES.index(r.source)))
+            rows += _condition_history(conn, mid)
+    rows.sort(key=lambda r: (_time_key(r.session), SOURCES.index(r.source), r.kind))
     return History(subject.strip(), muscle.strip(), _side_label(side_), tuple(rows))
 
 

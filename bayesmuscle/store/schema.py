@@ -5,7 +5,7 @@ schema (:data:`_SCHEMA_V1`) is kept exactly as first released and every later
 change is a migration step (:data:`_MIGRATIONS`), so a new store goes through the
 same steps as an old one and a store made by any release can be read.
 
-Tables (schema version 3, :data:`SCHEMA_VERSION`)
+Tables (schema version 4, :data:`SCHEMA_VERSION`)
     ``subjects`` (name), ``muscles`` (subject, name, side ``L``/``R`` or none),
     ``sessions`` (subject, ISO 8601 timestamp, notes) -- a session is one visit of a
     subject, in which several muscles may be measured --, ``measurements`` (one tap
@@ -19,11 +19,20 @@ Tables (schema version 3, :data:`SCHEMA_VERSION`)
     path of the export file, the two conditions' Object, Location, State and
     Pattern and tap counts, model, seed, package version, creation time, the JSON
     of the pair's ``StateResult.to_dict()``, converged flag, the device-style
-    ``Pi_T`` and the path of the netCDF posterior). The file is marked with
+    ``Pi_T`` and the path of the netCDF posterior; from v4 also the measurement ID
+    and operator of the reference condition and ``device_summaries``, the JSON of
+    the pair's loaded-minus-reference F and S) and ``device_conditions`` (every
+    condition of a device export, paired or not: subject, muscle, session, export
+    SHA-256 and path, Object, Location, State, Pattern, measurement ID, operator,
+    tap and multiscan counts, package version, creation time, and the JSON of its
+    device quantities F, S, D, R, C -- mean, sd, CV, Student-t posterior, the
+    multiscans' means -- and of its decrement/frequency posterior summaries). The
+    file is marked with
     ``PRAGMA application_id =`` :data:`APPLICATION_ID` and versioned with ``PRAGMA
     user_version``; opening an older store migrates it step by step (``v1 -> v2``:
     tap durations, tap-set hashes of the analyses, indexes; ``v2 -> v3``: the
-    ``device_analyses`` table) in one transaction, after saving a copy
+    ``device_analyses`` table; ``v3 -> v4``: ``device_conditions`` and the new
+    columns of ``device_analyses``) in one transaction, after saving a copy
     ``PATH.v<N>.bak`` of the store as it was.
 """
 
@@ -38,7 +47,7 @@ from ..recording import DEFAULT_TAP_DURATION_S
 __all__ = ["APPLICATION_ID", "SCHEMA_VERSION", "SOURCES", "STATES"]
 
 #: Schema version written by this code (``PRAGMA user_version``).
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 #: ``PRAGMA application_id`` of a bayesmuscle store (ASCII "BMST").
 APPLICATION_ID = 0x424D5354
 #: Measurement states.
@@ -175,10 +184,57 @@ def _migrate_2_to_3(conn: sqlite3.Connection) -> None:
     )
 
 
+def _migrate_3_to_4(conn: sqlite3.Connection) -> None:
+    """v3 -> v4: ``device_conditions`` (every condition of an export), pair columns.
+
+    Existing pairs get an empty measurement ID and operator (the conditions of v3
+    were keyed without them) and no ``device_summaries``; their identity index is
+    rebuilt with the two new columns.
+    """
+    conn.execute(
+        """CREATE TABLE device_conditions (
+        id INTEGER PRIMARY KEY,
+        subject_id INTEGER NOT NULL REFERENCES subjects (id),
+        muscle_id INTEGER NOT NULL REFERENCES muscles (id),
+        session_id INTEGER NOT NULL REFERENCES sessions (id),
+        export_sha256 TEXT NOT NULL CHECK (length(export_sha256) = 64),
+        export_path TEXT NOT NULL,
+        object TEXT NOT NULL DEFAULT '',
+        location TEXT NOT NULL DEFAULT '',
+        state TEXT NOT NULL DEFAULT '',
+        pattern TEXT NOT NULL DEFAULT '',
+        measurement_id TEXT NOT NULL DEFAULT '',
+        operator TEXT NOT NULL DEFAULT '',
+        n_taps INTEGER NOT NULL CHECK (n_taps > 0),
+        n_multiscans INTEGER NOT NULL CHECK (n_multiscans > 0),
+        package_version TEXT NOT NULL,
+        created TEXT NOT NULL,
+        summaries TEXT NOT NULL
+    )"""
+    )
+    conn.execute(
+        "CREATE UNIQUE INDEX device_conditions_identity ON device_conditions (export_sha256, "
+        "muscle_id, session_id, object, location, state, pattern, measurement_id, operator)"
+    )
+    conn.execute(
+        "CREATE INDEX device_conditions_by_session ON device_conditions (session_id, muscle_id)"
+    )
+    for column in ("measurement_id", "operator"):
+        conn.execute(f"ALTER TABLE device_analyses ADD COLUMN {column} TEXT NOT NULL DEFAULT ''")
+    conn.execute("ALTER TABLE device_analyses ADD COLUMN device_summaries TEXT")
+    conn.execute("DROP INDEX device_analyses_identity")
+    conn.execute(
+        "CREATE UNIQUE INDEX device_analyses_identity ON device_analyses (export_sha256, "
+        "muscle_id, session_id, object, location, reference_state, reference_pattern, "
+        "loaded_state, loaded_pattern, measurement_id, operator, model, ifnull(seed, -1))"
+    )
+
+
 #: ``_MIGRATIONS[v]`` turns a version-``v`` store into a version-``v + 1`` one.
 _MIGRATIONS: dict[int, Callable[[sqlite3.Connection], None]] = {
     1: _migrate_1_to_2,
     2: _migrate_2_to_3,
+    3: _migrate_3_to_4,
 }
 
 

@@ -177,7 +177,9 @@ def test_compare_json_and_text(cli_db, capsys):
     assert set(res["quantities"]) == {"Pi_T", "Pi_d"}
     c = res["quantities"]["Pi_T"]
     assert set(c) == {"threshold", "p_change", "p_increase", "p_decrease", "mcse", "ratio",
-                      "from", "to", "n_draws", "fraction_nonpositive_from"}  # fmt: skip
+                      "from", "to", "n_draws", "fraction_nonpositive_from", "change",
+                      "true_from", "true_to", "calibration", "mdc95",
+                      "exceeds_mdc95"}  # fmt: skip
     assert set(c["ratio"]) == SUMMARY_KEYS and c["threshold"] == 0.1
     assert all(0 <= c[k] <= 1 for k in ("p_change", "p_increase", "p_decrease"))
     assert c["p_increase"] > 0.5 > c["p_decrease"]  # Pi_T 3.0 -> 3.6 is a 20 % rise
@@ -190,7 +192,7 @@ def test_compare_json_and_text(cli_db, capsys):
 def test_init_and_check(tmp_path, cli_db, capsys):
     new = tmp_path / "new.sqlite"
     assert main(["db", "init", str(new)]) == 0
-    assert "created (schema v3)" in capsys.readouterr().out
+    assert "created (schema v4)" in capsys.readouterr().out
     assert main(["db", "init", str(new), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["created"] is False
     assert main(["db", "check", "--db", str(cli_db[0]), "--json"]) == 0

@@ -440,6 +440,15 @@ def test_history_export_and_compare_include_device_rows(db_copy, analysis, tmp_p
     assert c.exceeds_mdc95 is False and c.to_dict()["mdc95"]["mean"] > 0
     d = cmp_.to_dict()
     assert d["source"] == DEVICE and d["loaded"] == "Relaxed / F. TLB Sit. L2-3"
+    # the device's F of the reference condition's own site: the same taps a week later
+    prone = "Lumbar Fascia Central F. TLB Prone L2-3"
+    f = store.compare_sessions(db, SUBJECT, prone, "2026-03-19", "2026-03-26", side="L",
+                               quantities=["F_hz"], threshold=0.0)  # fmt: skip
+    assert f.kind == "condition" and f.changes["F_hz"].change.mean == pytest.approx(0, abs=0.05)
+    assert f.changes["F_hz"].calibration["source"] == "prior"  # one subject only
+    with pytest.raises(InputError, match=r"no device condition of .*F\. TLB L2-3.*Prone"):
+        store.compare_sessions(db, SUBJECT, L23, "2026-03-19", "2026-03-26", side="L",
+                               quantities=["F_hz"])  # fmt: skip
 
 
 # ---------------------------------------------------------------------------

@@ -244,7 +244,7 @@ def _given_between(mdc95: float, vbar: float, quantity: str) -> BetweenSession:
             f"give the site's MDC95 of {quantity} in its unit",
         )
     sem = float(mdc95) / MDC_FACTOR
-    var = np.array([max(sem**2 - vbar, 0.0)])
+    var = np.full(2, max(sem**2 - vbar, 0.0))  # a known value (two draws: summaries)
     detail = f"given: MDC95 {mdc95:g} of a reliability study (SEM {sem:.4g})"
     return BetweenSession(var, "given", 0, detail, summarize(np.full(2, float(mdc95))))
 

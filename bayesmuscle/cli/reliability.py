@@ -57,7 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--reference", help="reference State or Pattern text (with --pair-by)")
     p.add_argument("--loaded", help="loaded State or Pattern text (with --pair-by)")
-    p.add_argument("--workers", type=int, default=1, help="processes for the pair fits")
+    p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     p.add_argument("--plot", metavar="OUT.png", help="also draw Bland-Altman plots per site")
     from .myoton import add_read_options
 
@@ -124,7 +124,12 @@ def run(args: argparse.Namespace) -> int:
     _check_args(args)
     sessions, notes = _sessions(args)
     table = reliability_table(
-        sessions, args.by, parameters=args.parameter, rng=args.seed, notes=notes
+        sessions,
+        args.by,
+        parameters=args.parameter,
+        workers=args.workers,
+        rng=args.seed,
+        notes=notes,
     )
     for note in table.notes:
         print(f"note: {note}", file=sys.stderr)

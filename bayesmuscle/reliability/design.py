@@ -380,11 +380,17 @@ def check_design(s, by: str, source: str) -> None:
     )
 
 
+def _fit_row(args):
+    value, unit, occasion, within, gen, label = args
+    return variance_components(value, unit, occasion, within, rng=gen, label=label)
+
+
 def reliability_table(
     sessions,
     by: str,
     *,
     parameters: Sequence[str] | None = None,
+    workers: int = 1,
     rng: RNGLike = None,
     notes: Sequence[str] = (),
 ) -> ReliabilityTable:
@@ -398,6 +404,8 @@ def reliability_table(
         The design (for the record).
     parameters : sequence of str, optional
         Only these quantities.
+    workers : int, default 1
+        Processes for the rows (results do not depend on it).
     rng : numpy.random.Generator, int or None
         One child stream per row, in row order.
     notes : sequence of str
@@ -414,8 +422,8 @@ def reliability_table(
         s.groupby(["site", "parameter"], sort=False),
         key=lambda kv: (kv[0][0], order.index(kv[0][1]) if kv[0][1] in order else 99),
     )
-    rows = []
     gens = as_generator(rng).spawn(max(len(groups), 1))
+    jobs, meta = [], []
     for ((site, q), g), gen in zip(groups, gens, strict=False):
         occ = g.groupby("unit")["occasion"].nunique()
         informative = occ[occ >= 2].index
@@ -427,25 +435,25 @@ def reliability_table(
                 "occasions; at least 2 are needed)"
             )
             continue
-        vc = variance_components(
-            g["value"], g["unit"], g["occasion"].astype(str), g["within_var"], rng=gen, label=label
-        )
+        arrays = (g["value"], g["unit"], g["occasion"].astype(str), g["within_var"])
+        jobs.append((*(a.to_numpy() for a in arrays), gen, label))
+        meta.append((g["pattern"].iloc[0], site[-1], q, n_subjects, label))
+    if workers > 1 and len(jobs) > 1:
+        from .._parallel import local_pool
+
+        with local_pool(workers, start_method="fork") as ex:
+            fits = list(ex.map(_fit_row, jobs, chunksize=2))
+    else:
+        fits = [_fit_row(j) for j in jobs]
+    rows = []
+    for (pattern, side, q, n_subjects, label), vc in zip(meta, fits, strict=True):
         if not vc.converged:
-            notes.append(
-                f"{label}: the posterior did not converge ({'; '.join(vc.diagnostics.reasons)})"
-            )
+            why = "; ".join(vc.diagnostics.reasons)
+            notes.append(f"{label}: the posterior did not converge ({why})")
         sm = vc.summaries()
         rows.append(
             ReliabilityRow(
-                g["pattern"].iloc[0],
-                site[-1],
-                q,
-                n_subjects,
-                sm["icc"],
-                sm["icc_3_1"],
-                sm["sem"],
-                sm["mdc95"],
-                vc,
+                pattern, side, q, n_subjects, sm["icc"], sm["icc_3_1"], sm["sem"], sm["mdc95"], vc
             )
         )
     if not rows:

@@ -214,7 +214,7 @@ def _clock(groups: Sequence[str | None]) -> tuple[int, int, int, int]:
             raise ValueError("hour")
         h = h % 12 + (12 if ampm.lower() == "pm" else 0)
     micro = int((frac or "0").ljust(6, "0")[:6])
-    return h, int(mm), int(ss or 0), micro
+    return h, int(mm or 0), int(ss or 0), micro
 
 
 def parse_dates(

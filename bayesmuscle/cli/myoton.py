@@ -256,7 +256,7 @@ def run(args: argparse.Namespace) -> int:
     )
     if len(result.pairs):
         p = result.pairs
-        rows = [
+        pair_rows = [
             (
                 r.subject,
                 r.side,
@@ -276,7 +276,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"\nPairs ({result.model} model)")
         print(
             format_table(
-                rows,
+                pair_rows,
                 [
                     "subject",
                     "side",

@@ -197,6 +197,7 @@ def simulate_study(
     start: date = date(2026, 3, 16),
     days_between: int = 7,
     dof: float | None = None,
+    object_name: str | None = None,
     rng: RNGLike = None,
 ) -> SimulatedStudy:
     """Draw a test-retest study (module docstring).
@@ -226,6 +227,9 @@ def simulate_study(
     dof : float, optional
         Draw every effect from a Student-t with these degrees of freedom (> 2),
         scaled to the same variance: heavy tails, for checks on misspecified data.
+    object_name : str, optional
+        The Object of every site (default: its pattern), e.g. one Object measured in
+        a reference and a loaded Pattern.
     rng : numpy.random.Generator, int or None
 
     Returns
@@ -271,7 +275,7 @@ def simulate_study(
                             "Iteration": t_ + 1,
                             "Subject": f"S{s + 1:02d}",
                             "Pattern": pattern,
-                            "Object": pattern,
+                            "Object": object_name or pattern,
                             "Location": "Central",
                             "Position": "Lying",
                             "Side": side,

@@ -303,12 +303,15 @@ def _collapsed(x: NDArray[np.float64], d: _Design):
         loglik = -0.5 * (logdet + quad - h_m**2 / a_mm + np.log(a_mm))
         return np.where(ok, loglik, -np.inf), None, None
     k, n = d.k, d.n
-    U = d.g_cell.sum(u).reshape(-1, n, k)  # (B, n, k) precision per subject and occasion
-    uo = d.g_occasion.sum(u)  # (B, k)
+    g_cell, g_occ = d.g_cell, d.g_occasion
+    if g_cell is None or g_occ is None:  # pragma: no cover - crossed designs have both
+        raise ValueError("a crossed design needs its occasion groups")
+    U = g_cell.sum(u).reshape(-1, n, k)  # (B, n, k) precision per subject and occasion
+    uo = g_occ.sum(u)  # (B, k)
     shU = sh[:, :, None] * U
     a_mo = uo - np.einsum("bi,bij->bj", W, shU)
     a_oo = uo[:, :, None] * np.eye(k) - np.einsum("bij,bil->bjl", shU, U)
-    h_o = d.g_occasion.sum(uy) - np.einsum("bi,bij->bj", Y, shU)
+    h_o = g_occ.sum(uy) - np.einsum("bi,bij->bj", Y, shU)
     so = np.exp(0.5 * x[:, 1])[:, None]  # b scaled by sigma_o: stable as sigma_o -> 0
     A = np.empty((x.shape[0], k + 1, k + 1))
     A[:, 0, 0] = a_mm
@@ -366,8 +369,9 @@ def _start(d: _Design) -> NDArray[np.float64]:
     resid = y - means[s]
     x_occ: list[float] = []
     if d.occasion is not None:
-        occ = np.bincount(d.occasion, weights=resid, minlength=d.k)
-        occ /= np.maximum(np.bincount(d.occasion, minlength=d.k), 1)
+        occ = np.bincount(d.occasion, weights=resid, minlength=d.k) / np.maximum(
+            np.bincount(d.occasion, minlength=d.k), 1
+        )
         resid = resid - occ[d.occasion]
         x_occ = [math.log(max(float(np.var(occ)), 1e-3))]
     df = max(y.size - d.n - (d.k - 1 if d.occasion is not None else 0), 1)

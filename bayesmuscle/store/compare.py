@@ -340,9 +340,9 @@ def compare_sessions(
             )
             posts = [load_netcdf(f).posterior for f in files]
             for q in post_qs:
-                draws[q] = tuple(
-                    _scalar_draws(p, q, _analysis_name(x[0], src))
-                    for p, x in zip(posts, (a, b), strict=True)
+                draws[q] = (
+                    _scalar_draws(posts[0], q, _analysis_name(a[0], src)),
+                    _scalar_draws(posts[1], q, _analysis_name(b[0], src)),
                 )
         conds = None
         if dev_qs:
@@ -401,7 +401,7 @@ def compare_sessions(
             )
         else:
             changes[q] = change_probability(xa, xb, threshold, rng=gens[q])
-    if a is not None:
+    if a is not None and b is not None:
         return Comparison(
             subject.strip(),
             muscle.strip(),
@@ -416,10 +416,9 @@ def compare_sessions(
             src,
             *(labels or (None, None)),
         )
-    conv = []
-    for c in conds:
-        post = json.loads(c[6]).get("posterior") or {}
-        conv.append(bool(post.get("converged", True)))
+    if conds is None:  # pragma: no cover - a quantity is always one or the other
+        raise ValueError("no analysis and no condition compared")
+    conv = [bool((json.loads(c[6]).get("posterior") or {}).get("converged", True)) for c in conds]
     return Comparison(
         subject.strip(),
         muscle.strip(),
@@ -429,7 +428,7 @@ def compare_sessions(
         tb,
         int(conds[0][0]),
         int(conds[1][0]),
-        tuple(conv),
+        (conv[0], conv[1]),
         changes,
         SOURCES[1],
         _condition_label(conds[0][1], conds[0][2]),

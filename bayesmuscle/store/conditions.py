@@ -115,9 +115,10 @@ def _posterior_summaries(row: Mapping[str, Any]) -> dict[str, Any] | None:
     """The condition's decrement/frequency posterior summaries from its table row."""
     out: dict[str, Any] = {}
     for name in ("beta", "f_hz", "n", "Pi_d"):
-        vals = [row.get(f"{name}_{c}") for c in ("mean", "sd", "hdi95_low", "hdi95_high")]
-        if all(v is not None and math.isfinite(float(v)) for v in vals):
-            out[name] = Summary(*(float(v) for v in vals)).to_dict()
+        got = [row.get(f"{name}_{c}") for c in ("mean", "sd", "hdi95_low", "hdi95_high")]
+        vals = [float(v) for v in got if isinstance(v, int | float) and math.isfinite(v)]
+        if len(vals) == 4:
+            out[name] = Summary(*vals).to_dict()
     if not out:
         return None
     out["converged"] = bool(row.get("converged"))

@@ -254,10 +254,10 @@ def _pair_device_summaries(row: Mapping[str, Any]) -> str:
     """JSON of a pair's loaded-minus-reference F and S and P(loaded > reference)."""
     out: dict[str, Any] = {}
     for q in ("F_hz", "S_n_per_m"):
-        vals = [row.get(f"delta_{q}_{c}") for c in ("mean", "sd", "hdi95_low", "hdi95_high")]
-        if all(v is not None and math.isfinite(float(v)) for v in vals):
-            lo, hi = float(vals[2]), float(vals[3])
-            out[f"delta_{q}"] = {"mean": float(vals[0]), "sd": float(vals[1]), "hdi95": [lo, hi]}
+        got = [row.get(f"delta_{q}_{c}") for c in ("mean", "sd", "hdi95_low", "hdi95_high")]
+        vals = [float(v) for v in got if isinstance(v, int | float) and math.isfinite(v)]
+        if len(vals) == 4:
+            out[f"delta_{q}"] = {"mean": vals[0], "sd": vals[1], "hdi95": vals[2:]}
             out[f"p_loaded_gt_reference_{q}"] = float(row[f"p_loaded_gt_reference_{q}"])
     return json.dumps(out, allow_nan=False)
 
@@ -312,8 +312,10 @@ def _plan_export(analysis, source: str) -> list[_DevicePair]:
                 parse_session_time(day)[0],
                 obj,
                 location,
-                *ref[4:6],
-                *load[4:6],
+                ref[4],
+                ref[5],
+                load[4],
+                load[5],
                 int(row["n_taps_reference"]),
                 int(row["n_taps_loaded"]),
                 pi_t_device,

@@ -298,14 +298,24 @@ def _latest_device(conn, sesid: int, mid: int, model: str | None, pair: tuple | 
     return conn.execute(sql + " ORDER BY id DESC LIMIT 1", args).fetchone()
 
 
-def _history_row(ts: str, notes: str, n_taps: dict[str, int], a, *device: str) -> HistoryRow:
+def _history_row(
+    ts: str,
+    notes: str,
+    n_taps: dict[str, int],
+    a,
+    source: str = SOURCES[0],
+    reference: str | None = None,
+    loaded: str | None = None,
+) -> HistoryRow:
     """A session's row from its latest analysis ``a`` (``None``: not analysed).
 
-    ``a`` starts ``(id, model, seed, converged, summaries)``; ``device`` is
-    ``(source, reference, loaded)`` of a device-export row (empty for taps).
+    ``a`` starts ``(id, model, seed, converged, summaries)``; ``source``,
+    ``reference`` and ``loaded`` are those of a device-export row.
     """
     if a is None:
-        return HistoryRow(ts, notes, n_taps, None, None, None, None, None, None, *device)
+        return HistoryRow(
+            ts, notes, n_taps, None, None, None, None, None, None, source, reference, loaded
+        )
     s = json.loads(a[4])
     return HistoryRow(
         ts,
@@ -317,7 +327,9 @@ def _history_row(ts: str, notes: str, n_taps: dict[str, int], a, *device: str) -
         bool(a[3]),
         _summary(s.get("Pi_d")),
         _summary(s.get("Pi_T")),
-        *device,
+        source,
+        reference,
+        loaded,
     )
 
 

@@ -174,3 +174,18 @@ def test_session_values_are_those_of_each_condition(retest):
             row = s[(s["subject"] == subject) & (s["date"] == date) & (s["parameter"] == q)]
             assert row["value"].item() == pytest.approx(v.mean)
             assert row["within_var"].item() == pytest.approx(v.within_var)
+
+
+@pytest.mark.slow
+def test_cli_pi_t_rows_from_fitted_pairs(tmp_path, capsys):
+    sites = (("TLB Prone", "Left"), ("TLB Sit.", "Left"))
+    path = tmp_path / "pairs.csv"
+    write_export(simulate_study(3, 2, sites=sites, object_name="Fascia", rng=5), path)
+    argv = "--by date --pair-by pattern --reference Prone --loaded Sit. --parameter Pi_T --json"
+    code = main(["reliability", str(path), *argv.split()])
+    rows = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert [(r["pattern"], r["parameter"], r["n_subjects"]) for r in rows] == [
+        ("TLB Prone", "Pi_T", 3)
+    ]
+    assert 0 < rows[0]["icc"]["mean"] < 1

@@ -226,7 +226,8 @@ def simulate_study(
         Days between visits.
     dof : float, optional
         Draw every effect from a Student-t with these degrees of freedom (> 2),
-        scaled to the same variance: heavy tails, for checks on misspecified data.
+        scaled to unit variance and clipped at 5 sd: heavy tails, for checks on
+        misspecified data.
     object_name : str, optional
         The Object of every site (default: its pattern), e.g. one Object measured in
         a reference and a loaded Pattern.
@@ -252,7 +253,9 @@ def simulate_study(
     def noise(shape):
         if dof is None:
             return gen.standard_normal(shape)
-        return gen.standard_t(dof, shape) * math.sqrt((dof - 2) / dof)
+        # heavy-tailed but physical: beyond 5 sd a device value would leave the
+        # export's admitted range (a negative relaxation time)
+        return np.clip(gen.standard_t(dof, shape) * math.sqrt((dof - 2) / dof), -5.0, 5.0)
 
     for pattern, side in sites:
         eff = {}

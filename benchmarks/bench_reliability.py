@@ -12,12 +12,15 @@ the same path users take. Prints
    (Student-t, 4 dof: misspecified), ``--by date``;
 2. agreement of the posterior means with pingouin's ICC2/ICC3 on the same session
    means (in posterior sds and absolute);
-3. ``db compare`` on the store the ``myoton --db`` path fills: the false-alarm rate on
+3. ``db compare`` on the store the ``myoton --db`` path fills (40 subjects, two
+   visits, 4 of them with a true rise of F of 1.5 MDC95): the false-alarm rate on
    unchanged subjects (flag: the 95 % interval of the change excludes 0, i.e.
-   ``max(P(increase), P(decrease)) > 0.975`` at ``--threshold 0``; target <= 5 %),
-   against the same rule on the posteriors alone (the behaviour before the
-   between-session variance); and the detection of a true change of 1.5 MDC95
-   (target >= 80 %);
+   ``max(P(increase), P(decrease)) > 0.975`` at ``--threshold 0``; target <= 5 %) and
+   the detection of the true changes (target >= 80 %), with the between-session
+   variance estimated from the store (the default), with ``--mdc95`` of a separate
+   simulated reliability study (20 unchanged subjects, ``bayesmuscle
+   reliability``), with the true MDC95, and without calibration (the posteriors
+   alone, the behaviour before the between-session variance);
 4. ``--by multiscan`` on the bundled real export (one visit, two multiscans per
    site): the rows of F_hz.
 
@@ -167,6 +170,16 @@ def compare_study(args):
     with tempfile.TemporaryDirectory() as tmp:
         path, db = Path(tmp) / "retest.csv", Path(tmp) / "cohort.sqlite"
         write_export(study, path)
+        # a separate reliability study (20 unchanged subjects, two visits): its MDC95
+        reliability = simulate_study(
+            20, 2, n_multiscans=2, n_taps=5, sites=(SITE,), rng=seed + 500_000
+        )
+        write_export(reliability, Path(tmp) / "reliability.csv")
+        rel = read_device_export(Path(tmp) / "reliability.csv")
+        table = reliability_table(
+            sessions_from_export(rel, "date"), "date", parameters=["F_hz"], rng=seed
+        )
+        study_mdc = table.rows[0].mdc95.mean
         store.init_store(db)
         t0 = time.perf_counter()
         analysis = analyze_export(path, fit=False)
@@ -176,7 +189,12 @@ def compare_study(args):
         for i in range(n_subjects):
             subject = f"S{i + 1:02d}"
             row = {"subject": subject, "changed": subject in study.changed}
-            for calibrate in (True, False):
+            for key, calibrate, given in (
+                ("calibrated", True, None),
+                ("uncalibrated", False, None),
+                ("true_mdc", True, mdc),
+                ("study_mdc", True, study_mdc),
+            ):
                 cmp_ = store.compare_sessions(
                     db,
                     subject,
@@ -187,12 +205,12 @@ def compare_study(args):
                     quantities=["F_hz"],
                     threshold=0.0,
                     calibrate=calibrate,
+                    mdc95=given,
                     rng=seed,
                 )
                 c = cmp_.changes["F_hz"]
-                key = "calibrated" if calibrate else "uncalibrated"
                 row[f"{key}_flag"] = bool(max(c.p_increase, c.p_decrease) > 0.975)
-                if calibrate:
+                if key == "calibrated":
                     row["exceeds_mdc95"] = bool(c.exceeds_mdc95)
                     row["source"] = c.calibration["source"]
                     row["mdc95_estimate"] = c.mdc95.mean
@@ -220,6 +238,10 @@ def compare_section(n_studies: int, n_subjects: int, n_changed: int, workers: in
         "false_alarm_uncalibrated_percent": float(same["uncalibrated_flag"].mean() * 100),
         "detection_percent": float(moved["calibrated_flag"].mean() * 100),
         "detection_uncalibrated_percent": float(moved["uncalibrated_flag"].mean() * 100),
+        "false_alarm_true_mdc_percent": float(same["true_mdc_flag"].mean() * 100),
+        "detection_true_mdc_percent": float(moved["true_mdc_flag"].mean() * 100),
+        "false_alarm_study_mdc_percent": float(same["study_mdc_flag"].mean() * 100),
+        "detection_study_mdc_percent": float(moved["study_mdc_flag"].mean() * 100),
         "exceeds_mdc95_unchanged_percent": float(same["exceeds_mdc95"].mean() * 100),
         "exceeds_mdc95_changed_percent": float(moved["exceeds_mdc95"].mean() * 100),
         "between_session_source": rows["source"].value_counts().to_dict(),

@@ -17,12 +17,12 @@ Estimated (:func:`between_session_variance`, robust to true changes)
     orthonormal (Helmert) contrasts, free of the subject's level, :math:`z =
     \sum_c h_c y_c`, and each contrast is either noise, :math:`N(0, \sigma_\delta^2
     + w)` with :math:`w = \sum_c h_c^2 v_c` (the sessions' own variances), or noise
-    plus a true change, :math:`N(0, \sigma_\delta^2 + w + \kappa\sigma_\delta^2)`,
-    with probability :math:`\pi` (a spike-and-slab prior on the true changes;
+    plus a true change (a step), :math:`\tfrac12 N(\pm m\sigma_\delta, \sigma_\delta^2
+    + w)`, with probability :math:`\pi` (a spike-and-slab prior on the true changes;
     :math:`\pi` on :data:`CHANGE_SHARE_GRID` with a Beta(1, 9) prior -- a change in
-    one contrast of ten on average --, :math:`\kappa` uniform on
-    :data:`CHANGE_SCALE_GRID`, a change 3 to 20 times the noise sd). The joint
-    posterior of :math:`(\ln\sigma_\delta^2, \pi, \kappa)` is computed on a grid
+    one contrast of ten on average --, the step :math:`m` uniform on
+    :data:`CHANGE_SCALE_GRID`, 2 to 10 noise sds). The joint posterior of
+    :math:`(\ln\sigma_\delta^2, \pi, m)` is computed on a grid
     (exact up to the grid) with the prior :math:`p(\sigma_\delta^2) \propto
     1/(\sigma_\delta^2 + \bar w)` of :mod:`~bayesmuscle.reliability.variance`, and
     :math:`\sigma_\delta^2` drawn from its margin: the variance of sessions whose
@@ -104,8 +104,8 @@ _PRIOR_DRAWS = 8000
 
 #: Share of contrasts holding a true change (grid of the spike-and-slab prior).
 CHANGE_SHARE_GRID = (0.0, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5)
-#: Variance of a true change in units of the noise variance (grid).
-CHANGE_SCALE_GRID = (9.0, 25.0, 100.0, 400.0)
+#: Size of a true change (a step in a contrast) in units of the noise sd (grid).
+CHANGE_SCALE_GRID = (2.0, 3.0, 4.0, 6.0, 10.0)
 _LOG_VAR_POINTS = 400
 _DRAWS = 8000
 
@@ -254,9 +254,13 @@ def _grid_posterior(z, w, seed: int):
     shares = np.asarray(CHANGE_SHARE_GRID)
     log_prior_share = 8.0 * np.log1p(-np.minimum(shares, 1 - 1e-12))  # Beta(1, 9)
     logpost = np.empty((shares.size, len(CHANGE_SCALE_GRID), lv.size))
-    for b, kappa in enumerate(CHANGE_SCALE_GRID):
-        slab = noise + kappa * s2
-        log_slab = -0.5 * (np.log(2 * math.pi * slab) + z**2 / slab)
+    for b, m in enumerate(CHANGE_SCALE_GRID):
+        shift = m * np.sqrt(s2)
+        log_slab = (
+            np.logaddexp(-0.5 * (z - shift) ** 2 / noise, -0.5 * (z + shift) ** 2 / noise)
+            - math.log(2.0)
+            - 0.5 * np.log(2 * math.pi * noise)
+        )
         for a, share in enumerate(shares):
             if share == 0.0:
                 ll = log_noise.sum(axis=1)

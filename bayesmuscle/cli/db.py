@@ -423,7 +423,8 @@ def _register_compare(dbsub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--mdc95", type=float, default=None, metavar="X",
         help="the site's MDC95 of the quantity from a reliability study (its unit), "
-        "instead of the store's repeated sessions",
+        "instead of the store's repeated sessions; taken as exact (a small study's MDC is "
+        "uncertain: storing the study lets the store's sessions calibrate instead)",
     )  # fmt: skip
     p.add_argument(
         "--no-calibration", dest="calibrate", action="store_false",

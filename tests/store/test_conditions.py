@@ -157,3 +157,10 @@ def test_reliability_from_the_store(filled, capsys):
     assert "Gastrocnemius" in capsys.readouterr().out
     with pytest.raises(InputError, match="none of these subjects"):
         store.reliability_sessions(db, "date", subjects=["S99"])
+
+
+def test_the_command_line_lists_the_device_quantities_of_the_vocabulary():
+    from bayesmuscle.cli.db import DEVICE_QUANTITIES as CLI
+    from bayesmuscle.reliability.session import DEVICE_QUANTITIES
+
+    assert CLI == DEVICE_QUANTITIES

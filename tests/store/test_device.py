@@ -1,4 +1,4 @@
-"""Device exports in the store: schema v3, store_export, dedupe, rollback, history, CLI.
+"""Device exports in the store: schema v4, store_export, dedupe, rollback, history, CLI.
 
 One module fixture analyses subject S04 of the anonymised export (4 pairs "F. TLB
 Prone L2-3/L4-5" -> "F. TLB Sit. ...", left and right; a few seconds); tests that
@@ -27,7 +27,7 @@ from bayesmuscle.model import MuscleState
 from bayesmuscle.recording import read_device_export
 from bayesmuscle.simulate import save_multiscan, simulate_muscle
 
-EXPORT = Path(__file__).resolve().parents[1] / "data" / "myoton_export_anon.csv"
+EXPORT = Path(__file__).resolve().parents[2] / "data" / "myoton_export_anon.csv"
 SUBJECT = "S04"
 #: The sites of S04's pairs (export_muscle_name) and the date of its visit.
 L23, L45 = "Lumbar Fascia Central F. TLB L2-3", "Lumbar Fascia Central F. TLB L4-5"

@@ -1033,7 +1033,7 @@ def _check_range(name: str, value: float, cell: str, where: str) -> None:
         hint = " (a thousands separator read as a decimal mark?)"
     raise InputError(
         where,
-        f"{name} {cell!r} is outside the admitted range {lo:g}-{hi:g}{u}{hint}",
+        f"{name} {excerpt(cell)} is outside the admitted range {lo:g}-{hi:g}{u}{hint}",
         "check the export's units and separators, or remove the rejected tap",
     )
 
@@ -1134,7 +1134,7 @@ def read_device_export(
             if name in ("Frequency", "Decrement") and not value > 0:
                 raise InputError(
                     f"{where} line {lineno}",
-                    f"{name} must be a positive number, got {cell!r}",
+                    f"{name} must be a positive number, got {excerpt(cell)}",
                     "remove the rejected tap from the export",
                 )
             if cell:

@@ -273,7 +273,7 @@ def parse_dates(
         if not m:
             raise InputError(
                 f"{source} line {line}",
-                f"{column} {cell.strip()!r} is not a date",
+                f"{column} {_short(cell)} is not a date",
                 "write dates as YYYY-MM-DD (optionally with a time), or DD/MM/YYYY",
             )
         a, b, year = int(m[1]), int(m[3]), int(m[4])
@@ -331,7 +331,7 @@ def _date_order(evidence, kinds, parsed, source, column, dayfirst) -> str:
             given = "--dayfirst" if dayfirst else "--monthfirst"
             raise InputError(
                 f"{source} line {line}",
-                f"{column} {cell!r} can only be {order}, but {given} was given",
+                f"{column} {_short(cell)} can only be {order}, but {given} was given",
                 f"leave out {given}",
             )
         return order
@@ -345,6 +345,12 @@ def _date_order(evidence, kinds, parsed, source, column, dayfirst) -> str:
             "give --dayfirst or --monthfirst (dayfirst= in Python)",
         )
     return "day-first" if dayfirst else "month-first"
+
+
+def _short(text: str, limit: int = 24) -> str:
+    """A short, printable, quoted excerpt of a cell for a message (never a whole line)."""
+    clean = " ".join("".join(c if c.isprintable() else "?" for c in text).split())
+    return repr(clean if len(clean) <= limit else clean[: limit - 3] + "...")
 
 
 _MONTHS = (
@@ -397,7 +403,7 @@ def decimal_mark(cells: Sequence[tuple[int, str, str]], source: str) -> str:
         if "." in t and "," in t:
             raise InputError(
                 f"{source} line {line}",
-                f"{column} value {t!r} has both a decimal point and a comma (a thousands "
+                f"{column} value {_short(t)} has both a decimal point and a comma (a thousands "
                 "separator?)",
                 "export numbers without thousands separators",
             )
@@ -411,7 +417,7 @@ def decimal_mark(cells: Sequence[tuple[int, str, str]], source: str) -> str:
         mark, other = ("comma", "point") if major is comma else ("point", "comma")
         raise InputError(
             f"{source} line {line}",
-            f"{column} value {t!r} uses a decimal {other} while the file's other "
+            f"{column} value {_short(t)} uses a decimal {other} while the file's other "
             f"{len(major)} decimal values use a decimal {mark} (a thousands separator "
             "read as a decimal mark?)",
             "export numbers with one decimal mark and no thousands separators",

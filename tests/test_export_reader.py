@@ -171,3 +171,10 @@ def test_tab_separated_utf16_export(tmp_path):
     p.write_bytes(text.encode("utf-16"))
     df = read_device_export(p)
     assert list(df["F_hz"]) == [15.2, 15.4] and set(df["operator"]) == {"Anna"}
+
+
+def test_messages_quote_a_short_excerpt_of_a_bad_cell(tmp_path):
+    long = "x" * 200
+    with pytest.raises(InputError) as err:
+        read_device_export(_export(tmp_path, [f"{long},S,P,Left,Relaxed,15.1,300,1.1"]))
+    assert "..." in str(err.value) and long not in str(err.value)

@@ -59,7 +59,7 @@ def _iso_dates(values: list[str]) -> list[str]:
             out.append(date.fromisoformat(v.strip()).isoformat())
         except ValueError:
             raise InputError(
-                "--date", f"{v!r} is not a date YYYY-MM-DD", "give e.g. 2026-03-09"
+                "--date", f"{v[:24]!r} is not a date YYYY-MM-DD", "give e.g. 2026-03-09"
             ) from None
     return out
 

@@ -36,6 +36,7 @@ COMMANDS = (
     "state",
     "fatigue",
     "myoton",
+    "reliability",
     "db",
     "batch",
 )
@@ -51,6 +52,7 @@ HELP = {
     "state": "posterior of Pi_d and Pi_T from relaxed and tensed multiscans",
     "fatigue": "posterior of fatigue-curve parameters from a probe series; simulate protocols",
     "myoton": "analyse a device export (per-tap F and D): per-condition and paired posteriors",
+    "reliability": "reliability of repeated sessions: ICC(2,1), ICC(3,1), SEM, MDC95 per site",
     "db": "the store: keep taps and analyses of sessions, history, export, change",
     "batch": "analyse a cohort manifest (many muscles) in parallel, resumably",
 }

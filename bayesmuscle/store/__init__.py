@@ -17,13 +17,17 @@ One module per job (imports point down the list):
 * :mod:`~bayesmuscle.store.sessions` -- tap files (:func:`read_tap_file`) and
   adding a session with its analysis (:func:`add_session`, or
   :func:`store_analysis` with an analysis already made);
-* :mod:`~bayesmuscle.store.device` -- the reference/loaded pairs of a device
-  export (:func:`store_export`);
+* :mod:`~bayesmuscle.store.conditions` -- every condition of a device export and
+  its device quantities F, S, D, R, C (:func:`condition_muscle_name`);
+* :mod:`~bayesmuscle.store.device` -- the conditions and reference/loaded pairs of
+  a device export (:func:`store_export`);
 * :mod:`~bayesmuscle.store.queries` -- reading back: :func:`load_draws`,
   :func:`load_analysis`, :func:`history`, :func:`check_store`;
 * :mod:`~bayesmuscle.store.csv_export` -- :func:`export_csv`, one row per analysis;
+* :mod:`~bayesmuscle.store.repeated` -- a site's sessions across subjects: the
+  between-session variance and :func:`reliability_sessions`;
 * :mod:`~bayesmuscle.store.compare` -- :func:`compare_sessions` (the statistics
-  are :func:`bayesmuscle.inference.compare.change_probability`);
+  are :func:`bayesmuscle.inference.compare.calibrated_change`);
 * :mod:`~bayesmuscle.store.fatigue` -- a history as a probe series and its fatigue
   fit (:func:`history_series`, :func:`fit_history_fatigue`);
 * :mod:`~bayesmuscle.store.plot` -- :func:`plot_history`.
@@ -35,9 +39,12 @@ Every public name is importable from ``bayesmuscle.store``.
 #: for ``db init`` does not import the analyses: see :func:`__getattr__`).
 _NAMES = {
     "Change": "..inference.compare",
+    "calibrated_change": "..inference.compare",
     "change_probability": "..inference.compare",
     "Comparison": ".compare",
     "compare_sessions": ".compare",
+    "StoredCondition": ".conditions",
+    "condition_muscle_name": ".conditions",
     "_TABLES": ".connection",
     "BUSY_TIMEOUT_S": ".connection",
     "StoreInfo": ".connection",
@@ -62,6 +69,8 @@ _NAMES = {
     "normalize_name": ".names",
     "normalize_side": ".names",
     "plot_history": ".plot",
+    "reliability_sessions": ".repeated",
+    "site_between_session": ".repeated",
     "History": ".queries",
     "HistoryRow": ".queries",
     "StoreCheck": ".queries",
@@ -87,6 +96,7 @@ _NAMES = {
 #: The submodules, also importable as attributes (``store.sessions``).
 _MODULES = (
     "compare",
+    "conditions",
     "connection",
     "csv_export",
     "device",
@@ -94,6 +104,7 @@ _MODULES = (
     "names",
     "plot",
     "queries",
+    "repeated",
     "schema",
     "sessions",
 )
@@ -141,13 +152,16 @@ __all__ = [
     "HistorySeries",
     "StoreCheck",
     "StoreInfo",
+    "StoredCondition",
     "StoredPair",
     "TapFile",
     "_tap_set_hash",
     "add_session",
+    "calibrated_change",
     "change_probability",
     "check_store",
     "compare_sessions",
+    "condition_muscle_name",
     "export_csv",
     "export_muscle_name",
     "fit_history_fatigue",
@@ -164,6 +178,7 @@ __all__ = [
     "posterior_file",
     "posteriors_dir",
     "read_tap_file",
+    "reliability_sessions",
     "store_analysis",
     "store_export",
     "store_info",

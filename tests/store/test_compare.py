@@ -75,7 +75,14 @@ def test_real_analysis_is_stored_and_loaded(real_db):
 def test_real_sessions_compared(real_db):
     path, added = real_db
     cmp_ = store.compare_sessions(
-        path, "S01", "gastrocnemius", "2024-05-01", "2024-05-08", threshold=0.05, rng=4
+        path,
+        "S01",
+        "gastrocnemius",
+        "2024-05-01",
+        "2024-05-08",
+        threshold=0.05,
+        calibrate=False,
+        rng=4,
     )
     assert (cmp_.from_analysis, cmp_.to_analysis) == tuple(a.analysis_id for a in added)
     c = cmp_.changes["Pi_T"]

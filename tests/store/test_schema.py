@@ -19,7 +19,7 @@ from tests.store.helpers import _add, _dump, fake_analyze
 
 def test_init_writes_current_schema_in_wal_mode(db):
     with sqlite3.connect(db) as conn:
-        assert conn.execute("PRAGMA user_version").fetchone()[0] == store.SCHEMA_VERSION == 3
+        assert conn.execute("PRAGMA user_version").fetchone()[0] == store.SCHEMA_VERSION == 4
         assert conn.execute("PRAGMA application_id").fetchone()[0] == store.APPLICATION_ID
         assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
         names = {r[0] for r in conn.execute("SELECT name FROM sqlite_master")}
@@ -36,7 +36,7 @@ def test_init_writes_current_schema_in_wal_mode(db):
     } <= names
     assert store.posteriors_dir(db).is_dir()
     again = store.init_store(db)
-    assert not again.created and again.schema_version == 3
+    assert not again.created and again.schema_version == 4
     assert not list(db.parent.glob("*.bak"))
 
 
@@ -120,7 +120,7 @@ def test_v1_store_migrates_with_backup(tmp_path, scans):
     before = _dump(path)
 
     info = store.store_info(path)
-    assert info.schema_version == 3 and info.counts["measurements"] == 6
+    assert info.schema_version == 4 and info.counts["measurements"] == 6
     backup = tmp_path / "old.sqlite.v1.bak"
     assert _dump(backup) == before  # the copy is the v1 store as it was
     with sqlite3.connect(path) as c:

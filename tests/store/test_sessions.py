@@ -248,5 +248,6 @@ def test_two_processes_adding_at_once(db, scans):
         "measurements": 54,
         "analyses": 9,
         "device_analyses": 0,
+        "device_conditions": 0,
     }
     assert len(store.history(db, "S01", "gastrocnemius").rows) == 9

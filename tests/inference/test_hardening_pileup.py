@@ -95,9 +95,7 @@ def test_tap_model_flags_a_decrement_below_its_box():
     with pytest.warns(ConvergenceWarning):
         res = analyze_tap(rec, config=QUICK, rng=0)
     assert not res.diagnostics.converged
-    assert any(
-        "ln_beta piles up on its prior's lower bound" in r for r in res.diagnostics.reasons
-    )
+    assert any("ln_beta piles up on its prior's lower bound" in r for r in res.diagnostics.reasons)
 
 
 @pytest.mark.slow

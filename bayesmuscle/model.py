@@ -563,9 +563,15 @@ class MuscleParameters:
     def with_tension(self, T_n: float) -> MuscleParameters:
         """The same muscle at another active tension ``T_n`` [N]."""
         return MuscleParameters(
-            self.m_kg_m, self.b_m, self.B_s, self.H_m, T_n,
-            self.E_p_pa, self.E_m_pa, self.L_m,
-        )  # fmt: skip
+            self.m_kg_m,
+            self.b_m,
+            self.B_s,
+            self.H_m,
+            T_n,
+            self.E_p_pa,
+            self.E_m_pa,
+            self.L_m,
+        )
 
     # coefficients of eq. (9) ------------------------------------------------
     @property

@@ -94,9 +94,12 @@ def plot_universal_curve(
         (line,) = ax.plot(x, exact, lw=1.6, label=f"exact, β₀ = {b0:g}")
         inside = paper > 0.05
         ax_err.plot(
-            x[inside], 100 * (paper[inside] - exact[inside]) / exact[inside],
-            color=line.get_color(), lw=1.6, label=f"β₀ = {b0:g}",
-        )  # fmt: skip
+            x[inside],
+            100 * (paper[inside] - exact[inside]) / exact[inside],
+            color=line.get_color(),
+            lw=1.6,
+            label=f"β₀ = {b0:g}",
+        )
     ax.set_xlabel("x = β / β₀")
     ax.set_ylabel("Π_T")
     ax.set_title("Universal curve Π_T(x) (Fig. 8)")

@@ -306,8 +306,12 @@ def _nonlinear_response(
     # reference amplitude: the linear system's amplitude at the end of the tap
     lin = solve_ivp(
         lambda t, y: [y[1], force(t) - w * w * y[0] - 2 * n_lin * w * y[1]],
-        (0.0, tap_duration_s), [0.0, 0.0], method="DOP853", rtol=1e-11, atol=1e-14,
-    )  # fmt: skip
+        (0.0, tap_duration_s),
+        [0.0, 0.0],
+        method="DOP853",
+        rtol=1e-11,
+        atol=1e-14,
+    )
     q_end, v_end = lin.y[:, -1]
     a_ref = math.hypot(q_end, v_end / w)
 
@@ -326,9 +330,15 @@ def _nonlinear_response(
         if hi <= lo:
             continue
         sol = solve_ivp(
-            rhs, (lo, hi), y0, method="DOP853", rtol=1e-10, atol=1e-13 * max(a_ref, 1e-300),
-            t_eval=t_s[sel], dense_output=True,
-        )  # fmt: skip
+            rhs,
+            (lo, hi),
+            y0,
+            method="DOP853",
+            rtol=1e-10,
+            atol=1e-13 * max(a_ref, 1e-300),
+            t_eval=t_s[sel],
+            dense_output=True,
+        )
         if sol.y.size:
             ys = sol.y
             nk = n_of(ys)

@@ -229,8 +229,14 @@ def _sbc_figure(ranks: dict, n: int, path: Path) -> None:
         r = ranks[name]
         ax = axes[0, col]
         ax.axhspan(lo, hi, color="C0", alpha=0.2, zorder=0, label="99 % band (uniform)")
-        ax.hist(r, bins=np.linspace(0, n_ranks, n_bins + 1), color="0.5", alpha=0.7,
-                edgecolor="k", zorder=1)  # fmt: skip
+        ax.hist(
+            r,
+            bins=np.linspace(0, n_ranks, n_bins + 1),
+            color="0.5",
+            alpha=0.7,
+            edgecolor="k",
+            zorder=1,
+        )
         ax.axhline(n / n_bins, color="C0")
         ax.set(title=f"SBC ranks of {label} ({n} taps)", xlabel="rank of truth among 99 draws")
         ax.legend(loc="lower right", fontsize=8)
@@ -321,9 +327,16 @@ def speed(n: int, seed: int) -> dict:
         methods.append(res.method)
         ess_diag.append(res.diagnostics.ess_bulk_min)
         ess_beta.append(float(az.ess(res.idata.posterior["beta"], method="bulk")["beta"]))
-    med = {k: float(np.median(v)) for k, v in
-           (("tap", cpu), ("tap_np", cpu_np), ("est", cpu_est), ("fit", cpu_fit),
-            ("jac", cpu_jac))}  # fmt: skip
+    med = {
+        k: float(np.median(v))
+        for k, v in (
+            ("tap", cpu),
+            ("tap_np", cpu_np),
+            ("est", cpu_est),
+            ("fit", cpu_fit),
+            ("jac", cpu_jac),
+        )
+    }
     out = {
         "n": n,
         "n_samples": recs[0].n_samples,
@@ -380,9 +393,12 @@ def _deviated_tap(kind: str, beta: float, f_hz: float, gen: np.random.Generator)
     if kind in SPOILS:
         kw["spoil"] = Spoil.draw(gen, period_s=1.0 / f_hz, kind=kind)
     return simulate_tap(
-        mode, snr_db=float(gen.uniform(20.0, 40.0)),
-        offset_m_s2=float(gen.normal(0.0, OFFSET_SD_M_S2)), rng=gen, **kw,
-    )  # fmt: skip
+        mode,
+        snr_db=float(gen.uniform(20.0, 40.0)),
+        offset_m_s2=float(gen.normal(0.0, OFFSET_SD_M_S2)),
+        rng=gen,
+        **kw,
+    )
 
 
 def _misspecified_one(task):
@@ -405,8 +421,13 @@ def _misspecified_one(task):
             est = estimate_tap(rec, prior)
         except InputError:
             return None
-    out = {"kind": kind, "cpu_s": time.process_time() - c0, "model": res.tap_model,
-           "flags": list(res.flags), "method": res.method}  # fmt: skip
+    out = {
+        "kind": kind,
+        "cpu_s": time.process_time() - c0,
+        "model": res.tap_model,
+        "flags": list(res.flags),
+        "method": res.method,
+    }
     post = res.idata.posterior
     for i, name in enumerate(("beta", "f_hz")):
         draws = np.asarray(post[name]).ravel()
@@ -484,16 +505,19 @@ def main(argv=None) -> int:
     p.add_argument("--n-speed", type=int, default=50, help="timed taps (50)")
     p.add_argument("--n-misspecified", type=int, default=200, help="taps per deviation (200)")
     p.add_argument(
-        "--n-reference", type=int, default=100,
+        "--n-reference",
+        type=int,
+        default=100,
         help="taps per SNR at the reference point beta = 1, f = 15 Hz (100)",
-    )  # fmt: skip
+    )
     p.add_argument("--jobs", type=int, default=1, help="processes for parts 1-2 (1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
-        "--parts", nargs="+",
+        "--parts",
+        nargs="+",
         default=["efficiency", "reference", "calibration", "speed", "misspecified"],
         choices=["efficiency", "reference", "calibration", "speed", "misspecified"],
-    )  # fmt: skip
+    )
     p.add_argument("--figures", type=Path, default=FIGURES, help="folder for the PNG")
     p.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
     args = p.parse_args(argv)

@@ -111,16 +111,22 @@ def accuracy(count: int, n_naive: int, seed: int) -> None:
     print(f"  mean normalised error (bias / CRB):         {np.mean(z_ukf):+.3f}")
     print(f"  max |error| / CRB:                          {np.max(np.abs(z_ukf)):.2f}")
     print(f"  median reported sd / CRB:                   {np.median(sd_ratio):.3f}")
-    print(f"  mean NIS (target [0.8, 1.2]):               {np.mean(nis):.4f}"
-          f"  (per tap {np.min(nis):.3f} .. {np.max(nis):.3f})")  # fmt: skip
-    print(f"  mean NIS with the true measurement sd:      {np.mean(nis_true):.4f}"
-          f"  (per tap {np.min(nis_true):.3f} .. {np.max(nis_true):.3f})")  # fmt: skip
+    print(
+        f"  mean NIS (target [0.8, 1.2]):               {np.mean(nis):.4f}"
+        f"  (per tap {np.min(nis):.3f} .. {np.max(nis):.3f})"
+    )
+    print(
+        f"  mean NIS with the true measurement sd:      {np.mean(nis_true):.4f}"
+        f"  (per tap {np.min(nis_true):.3f} .. {np.max(nis_true):.3f})"
+    )
     print(f"  diverged: {div}")
     if z_naive:
         zn = np.asarray(z_naive)
-        print(f"  naive filterpy UKF on the first {zn.size} taps: CRB-normalised RMSE "
-              f"{math.sqrt(np.nanmean(zn**2)):.1f} (this filter on the same taps: "
-              f"{math.sqrt(np.mean(z_ukf[: zn.size] ** 2)):.2f})")  # fmt: skip
+        print(
+            f"  naive filterpy UKF on the first {zn.size} taps: CRB-normalised RMSE "
+            f"{math.sqrt(np.nanmean(zn**2)):.1f} (this filter on the same taps: "
+            f"{math.sqrt(np.mean(z_ukf[: zn.size] ** 2)):.2f})"
+        )
 
 
 def tracking(count: int, seed: int) -> None:
@@ -144,12 +150,17 @@ def tracking(count: int, seed: int) -> None:
         inside_all += int(np.sum(inside & sel))
         total_all += int(np.sum(sel))
         per_tap.append(float(np.mean(inside[sel])))
-    print(f"## tracking: {count} taps with amplitude-dependent damping (kappa 0.3-1), "
-          f"SNR {SNR_DB:.0f} dB (seed {seed})")  # fmt: skip
-    print(f"  true n(t) inside the smoothed 95 % band (target >= 0.90): "
-          f"{inside_all / total_all:.3f} of {total_all} samples above 3 noise sd")  # fmt: skip
-    print(f"  per tap: min {np.min(per_tap):.3f}, median {np.median(per_tap):.3f}; "
-          f"diverged: {div}")  # fmt: skip
+    print(
+        f"## tracking: {count} taps with amplitude-dependent damping (kappa 0.3-1), "
+        f"SNR {SNR_DB:.0f} dB (seed {seed})"
+    )
+    print(
+        f"  true n(t) inside the smoothed 95 % band (target >= 0.90): "
+        f"{inside_all / total_all:.3f} of {total_all} samples above 3 noise sd"
+    )
+    print(
+        f"  per tap: min {np.min(per_tap):.3f}, median {np.median(per_tap):.3f}; diverged: {div}"
+    )
 
 
 def speed(count: int, seed: int) -> None:
@@ -191,8 +202,10 @@ def speed(count: int, seed: int) -> None:
         noise = ukf.UKFNoise(1e-5, 1e-5, rec.truth.noise_sd_m_s2)
         t0 = time.perf_counter()
         ukf.reference_filterpy(rec, noise)
-        print(f"  plain filterpy UKF + rts_smoother, same model: "
-              f"{1e3 * (time.perf_counter() - t0):.0f} ms")  # fmt: skip
+        print(
+            f"  plain filterpy UKF + rts_smoother, same model: "
+            f"{1e3 * (time.perf_counter() - t0):.0f} ms"
+        )
 
 
 def main() -> None:

@@ -25,9 +25,14 @@ def main() -> None:
     parser.add_argument("--out", default="data/example", help="output folder")
     args = parser.parse_args()
     ms = simulate_muscle(
-        EXAMPLE_STATE, k_relaxed=8, k_tensed=8, rng=EXAMPLE_SEED, snr_db=30.0,
-        cv_n=0.03, cv_omega=0.01,
-    )  # fmt: skip
+        EXAMPLE_STATE,
+        k_relaxed=8,
+        k_tensed=8,
+        rng=EXAMPLE_SEED,
+        snr_db=30.0,
+        cv_n=0.03,
+        cv_omega=0.01,
+    )
     paths = save_multiscan(ms, Path(args.out))
     print(f"wrote {len(paths)} taps to {args.out}")
 

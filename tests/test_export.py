@@ -100,11 +100,33 @@ def test_cli_json_and_bad_file(tmp_path, capsys):
 
 
 # ------------------------------------------------- sessions, device quantities, drops
-QUICK = SamplerConfig(n_walkers=16, n_ensembles=2, n_warmup=40, n_steps=80, max_steps=80,
-                      min_ess=0, rhat_max=10, iat_factor=0, progress=False)  # fmt: skip
-COLUMNS = ("Measurement ID", "Measurement time", "Iteration", "Subject", "Pattern", "Object",
-           "Location", "Side", "State", "Frequency", "Stiffness", "Decrement", "Relaxation",
-           "Creep")  # fmt: skip
+QUICK = SamplerConfig(
+    n_walkers=16,
+    n_ensembles=2,
+    n_warmup=40,
+    n_steps=80,
+    max_steps=80,
+    min_ess=0,
+    rhat_max=10,
+    iat_factor=0,
+    progress=False,
+)
+COLUMNS = (
+    "Measurement ID",
+    "Measurement time",
+    "Iteration",
+    "Subject",
+    "Pattern",
+    "Object",
+    "Location",
+    "Side",
+    "State",
+    "Frequency",
+    "Stiffness",
+    "Decrement",
+    "Relaxation",
+    "Creep",
+)
 
 
 def _comma(x: float, digits: int) -> str:
@@ -116,9 +138,24 @@ def _taps(mid, day, subject, f0, *, pattern="P", side="Left", state="Relaxed", n
     rows = []
     for i in range(n):
         f = f0 + 0.1 * ((i * 7) % 5 - 2)
-        rows.append([mid, day, i + 1, subject, pattern, "Biceps", "Central", side, state,
-                     _comma(f, 1), 300 + 3 * i, _comma(1.1 + 0.01 * i, 2),
-                     _comma(20 + 0.1 * i, 1), _comma(1.5 + 0.01 * i, 2)])  # fmt: skip
+        rows.append(
+            [
+                mid,
+                day,
+                i + 1,
+                subject,
+                pattern,
+                "Biceps",
+                "Central",
+                side,
+                state,
+                _comma(f, 1),
+                300 + 3 * i,
+                _comma(1.1 + 0.01 * i, 2),
+                _comma(20 + 0.1 * i, 1),
+                _comma(1.5 + 0.01 * i, 2),
+            ]
+        )
     return rows
 
 
@@ -140,8 +177,9 @@ def test_the_later_visit_is_its_own_condition(tmp_path, capsys):
     assert list(c["measurement_id"]) == ["1", "2"]
     assert c["F_hz_mean"].tolist() == pytest.approx([15.0, 17.0], abs=0.05)
     # the same condition apart from the date (and id): said so
-    res2 = analyze_export(_csv(tmp_path, [["1", *r[1:]] for r in rows], "b.csv"),
-                          config=QUICK, rng=0)  # fmt: skip
+    res2 = analyze_export(
+        _csv(tmp_path, [["1", *r[1:]] for r in rows], "b.csv"), config=QUICK, rng=0
+    )
     assert len(res2.conditions) == 2
     assert any("several dates" in n for n in res2.notes)
     assert main(["myoton", str(tmp_path / "b.csv"), "--date", "2026-03-23", "--json"]) == 0
@@ -197,15 +235,30 @@ def test_one_tap_per_condition_is_not_an_empty_success(tmp_path, capsys):
 
 def test_pairings_that_match_nothing_name_the_closest(tmp_path, export_df, capsys):
     s04 = export_df[export_df["subject"] == "S04"]
-    with pytest.raises(InputError, match=r"no Pattern 'F. TLB Sit L2-3'.*did you mean "
-                       r"'F. TLB Sit. L2-3'"):  # fmt: skip
+    with pytest.raises(
+        InputError,
+        match=r"no Pattern 'F. TLB Sit L2-3'.*did you mean "
+        r"'F. TLB Sit. L2-3'",
+    ):
         analyze_export(s04, pair_by="pattern", reference="Prone", loaded="Sit")
     with pytest.raises(InputError, match=r"no State 'relaxed' \(did you mean 'Relaxed'\?\)"):
         analyze_export(s04, reference="relaxed", loaded="Contracted")
     with pytest.raises(InputError, match="no Pattern contains 'Supine'"):
         analyze_export(s04, pair_by="pattern", reference="Supine", loaded="Sit.")
-    code = main(["myoton", str(EXPORT), "--subject", "S04", "--pair-by", "pattern",
-                 "--reference", "Prone", "--loaded", "Sit"])  # fmt: skip
+    code = main(
+        [
+            "myoton",
+            str(EXPORT),
+            "--subject",
+            "S04",
+            "--pair-by",
+            "pattern",
+            "--reference",
+            "Prone",
+            "--loaded",
+            "Sit",
+        ]
+    )
     assert code == 2 and "did you mean 'F. TLB Sit. L2-3'" in capsys.readouterr().err
 
 
@@ -224,8 +277,9 @@ def test_pairs_are_made_within_a_date(tmp_path):
         rows += _taps(mid, day, "S01", f, pattern="Prone")
         rows += _taps(mid, day, "S01", f + 3, pattern="Sit.")
     path = _csv(tmp_path, rows)
-    res = analyze_export(path, pair_by="pattern", reference="Prone", loaded="Sit.",
-                         config=QUICK, rng=1)  # fmt: skip
+    res = analyze_export(
+        path, pair_by="pattern", reference="Prone", loaded="Sit.", config=QUICK, rng=1
+    )
     p = res.pairs
     assert list(p["date"]) == ["2026-03-16", "2026-03-23"]
     assert p["delta_F_hz_mean"].tolist() == pytest.approx([3.0, 3.0], abs=0.05)

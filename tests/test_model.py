@@ -194,8 +194,15 @@ def test_pde_method_of_lines_reproduces_first_mode(T_n):
     mode1 = p.mode(1)
     t_end = 4 * mode1.period_s
     t_eval = np.linspace(0, t_end, 800)
-    sol = solve_ivp(rhs, (0, t_end), np.concatenate([np.zeros(N), v0]), method="DOP853",
-                    rtol=1e-11, atol=1e-14, t_eval=t_eval)  # fmt: skip
+    sol = solve_ivp(
+        rhs,
+        (0, t_end),
+        np.concatenate([np.zeros(N), v0]),
+        method="DOP853",
+        rtol=1e-11,
+        atol=1e-14,
+        t_eval=t_eval,
+    )
     q1 = (2 / L) * h * (np.sin(np.pi * z / L) @ sol.y[:N])  # projection on mode 1
     _, alpha, w, _ = _fit_damped(
         t_eval, q1, [q1.max(), mode1.alpha_per_s * 1.1, mode1.omega_d_rad_s * 0.98, -np.pi / 2]

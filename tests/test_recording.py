@@ -172,8 +172,22 @@ def test_recording_validation():
 def test_bundled_export_reads_into_tidy_table():
     df = read_device_export(DATA / "myoton_export_anon.csv")
     assert len(df) == 2970
-    for col in ("subject", "pattern", "object", "location", "side", "state", "F_hz", "D",
-                "S_n_per_m", "R_ms", "C", "tap_time_ms", "measurement_time", "row"):  # fmt: skip
+    for col in (
+        "subject",
+        "pattern",
+        "object",
+        "location",
+        "side",
+        "state",
+        "F_hz",
+        "D",
+        "S_n_per_m",
+        "R_ms",
+        "C",
+        "tap_time_ms",
+        "measurement_time",
+        "row",
+    ):
         assert col in df.columns
     assert df["F_hz"].dtype == float
     # first data row of the file: "25,7",596,"1,16","10,2","0,73",13

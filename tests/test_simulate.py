@@ -36,8 +36,16 @@ def _ode_tap(mode: ModeParameters, t_eval, tap_s=0.015, peak=5.0):
     y0 = [0.0, 0.0]
     for lo, hi in ((0.0, tap_s), (tap_s, t_eval[-1])):
         sel = (t_eval >= lo) & (t_eval <= hi) & ~((t_eval == tap_s) & (lo > 0))
-        sol = solve_ivp(rhs, (lo, hi), y0, method="DOP853", rtol=1e-11, atol=1e-15,
-                        t_eval=t_eval[sel], dense_output=True)  # fmt: skip
+        sol = solve_ivp(
+            rhs,
+            (lo, hi),
+            y0,
+            method="DOP853",
+            rtol=1e-11,
+            atol=1e-15,
+            t_eval=t_eval[sel],
+            dense_output=True,
+        )
         acc[sel] = [g(t) for t in sol.t] - w * w * sol.y[0] - 2 * a * sol.y[1]
         y0 = sol.sol(hi)
     return acc

@@ -65,9 +65,10 @@ def save_figure(fig, path, dpi: int = 120) -> Path:
         fig.savefig(out, dpi=dpi)
     except (OSError, ValueError) as exc:
         raise InputError(
-            str(out), f"the figure cannot be written ({exc})",
+            str(out),
+            f"the figure cannot be written ({exc})",
             "give a writable path ending .png, .pdf or .svg",
-        ) from None  # fmt: skip
+        ) from None
     return out
 
 
@@ -284,8 +285,9 @@ def fmt(x: Any, digits: int = 4) -> str:
 def format_table(rows: Iterable[Sequence[Any]], header: Sequence[str]) -> str:
     """A plain aligned text table."""
     body = [[fmt(c) for c in row] for row in rows]
-    widths = [max(len(h), *(len(r[i]) for r in body)) if body else len(h)
-              for i, h in enumerate(header)]  # fmt: skip
+    widths = [
+        max(len(h), *(len(r[i]) for r in body)) if body else len(h) for i, h in enumerate(header)
+    ]
     lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))]
     lines.append("  ".join("-" * w for w in widths))
     lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in body]

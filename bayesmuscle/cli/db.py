@@ -83,11 +83,17 @@ def _desc(text: str) -> str:
     return "\n\n".join(textwrap.fill(" ".join(par.split()), 79) for par in text.split("\n\n"))
 
 
-def _add_parser(sub: argparse._SubParsersAction, name: str, *, help: str, description: str,
-                epilog: str) -> argparse.ArgumentParser:  # fmt: skip
+def _add_parser(
+    sub: argparse._SubParsersAction, name: str, *, help: str, description: str, epilog: str
+) -> argparse.ArgumentParser:
     """A subcommand's parser: ``description`` wrapped (:func:`_desc`), ``epilog`` an example."""
-    return sub.add_parser(name, help=help, description=_desc(description), epilog=example(epilog),
-                          formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    return sub.add_parser(
+        name,
+        help=help,
+        description=_desc(description),
+        epilog=example(epilog),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -126,9 +132,11 @@ def _add_db(p: argparse.ArgumentParser) -> None:
 
 def _add_source(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument(
-        "--source", choices=tuple(_SOURCES), default=None,
+        "--source",
+        choices=tuple(_SOURCES),
+        default=None,
         help=f"{what} analyses of tap files or of device exports (bayesmuscle myoton --db)",
-    )  # fmt: skip
+    )
 
 
 def _source(args: argparse.Namespace) -> str | None:
@@ -140,10 +148,13 @@ def _add_muscle(p: argparse.ArgumentParser) -> None:
     p.add_argument("--subject", required=True, metavar="S", help="subject name or code")
     p.add_argument("--muscle", required=True, metavar="M", help="muscle name")
     p.add_argument(
-        "--side", type=_side_arg, default=None, metavar="L|R",
+        "--side",
+        type=_side_arg,
+        default=None,
+        metavar="L|R",
         help="side of the muscle, L or R (left/right also read); leave out for a muscle "
         "without a side, or its only side",
-    )  # fmt: skip
+    )
 
 
 def _side_arg(text: str) -> str:
@@ -178,8 +189,10 @@ def run_init(args: argparse.Namespace) -> int:
         print_json(info.to_dict())
     else:
         what = "created" if info.created else "already a store"
-        print(f"{info.path}: {what} (schema v{info.schema_version}); posteriors in "
-              f"{store.posteriors_dir(info.path)}")  # fmt: skip
+        print(
+            f"{info.path}: {what} (schema v{info.schema_version}); posteriors in "
+            f"{store.posteriors_dir(info.path)}"
+        )
     return 0
 
 
@@ -207,15 +220,20 @@ def _register_add(dbsub: argparse._SubParsersAction) -> None:
     _add_db(p)
     _add_muscle(p)
     p.add_argument(
-        "--session", required=True, metavar="ISO8601",
+        "--session",
+        required=True,
+        metavar="ISO8601",
         help="session time, e.g. 2024-05-01T09:30 or 2024-05-01",
-    )  # fmt: skip
+    )
     p.add_argument("--relaxed", nargs="+", default=[], metavar="FILE", help="relaxed tap CSVs")
     p.add_argument("--tensed", nargs="+", default=[], metavar="FILE", help="tensed tap CSVs")
     p.add_argument(
-        "--probe", nargs="+", default=[], metavar="FILE",
+        "--probe",
+        nargs="+",
+        default=[],
+        metavar="FILE",
         help="probe tap CSVs (stored, not analysed)",
-    )  # fmt: skip
+    )
     p.add_argument(
         "--model",
         choices=MODELS,
@@ -225,9 +243,12 @@ def _register_add(dbsub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--notes", default=None, metavar="TEXT", help="notes of the session")
     p.add_argument(
-        "--tap-ms", type=float, default=15.0, metavar="MS",
+        "--tap-ms",
+        type=float,
+        default=15.0,
+        metavar="MS",
         help="duration of the tap force [ms] (default 15)",
-    )  # fmt: skip
+    )
     add_seed(p)
     add_json(p)
     add_progress(p)
@@ -244,9 +265,10 @@ def _analyze(relaxed, tensed, **kwargs) -> StateResult:
         raise
     except Exception as exc:  # a failing analysis must not print a traceback
         raise InputError(
-            "analysis", f"failed ({type(exc).__name__}: {exc})",
+            "analysis",
+            f"failed ({type(exc).__name__}: {exc})",
             "nothing was stored; check the tap files (bayesmuscle taps FILE...)",
-        ) from exc  # fmt: skip
+        ) from exc
 
 
 def run_add(args: argparse.Namespace) -> int:
@@ -258,11 +280,21 @@ def run_add(args: argparse.Namespace) -> int:
 
     config = dataclasses.replace(STATE_SAMPLER_CONFIG, progress=args.progress)
     res = store.add_session(
-        args.db, args.subject, args.muscle, args.session, side=args.side,
-        relaxed=args.relaxed, tensed=args.tensed, probe=args.probe, notes=args.notes,
-        model=args.model, seed=args.seed, tap_duration_s=args.tap_ms / 1e3,
-        config=config, analyze=_analyze,
-    )  # fmt: skip
+        args.db,
+        args.subject,
+        args.muscle,
+        args.session,
+        side=args.side,
+        relaxed=args.relaxed,
+        tensed=args.tensed,
+        probe=args.probe,
+        notes=args.notes,
+        model=args.model,
+        seed=args.seed,
+        tap_duration_s=args.tap_ms / 1e3,
+        config=config,
+        analyze=_analyze,
+    )
     unconverged = bool(res.summaries) and not res.summaries["diagnostics"]["converged"]
     if args.json:
         print_json(res.to_dict())
@@ -271,8 +303,10 @@ def run_add(args: argparse.Namespace) -> int:
     if res.reason:
         print(f"note: not analysed: {res.reason}", file=sys.stderr)
     elif unconverged:
-        print("warning: the analysis did not converge (stored with converged = false)",
-              file=sys.stderr)  # fmt: skip
+        print(
+            "warning: the analysis did not converge (stored with converged = false)",
+            file=sys.stderr,
+        )
     return 1 if unconverged else 0
 
 
@@ -319,16 +353,20 @@ def _register_history(dbsub: argparse._SubParsersAction) -> None:
     _add_db(p)
     _add_muscle(p)
     p.add_argument(
-        "--model", choices=MODELS, default=None, metavar="MODEL",
-        help="use the analyses of this model, %(choices)s (default: the latest of each "
-        "session)",
-    )  # fmt: skip
+        "--model",
+        choices=MODELS,
+        default=None,
+        metavar="MODEL",
+        help="use the analyses of this model, %(choices)s (default: the latest of each session)",
+    )
     _add_source(p, "only")
     p.add_argument(
-        "--quantity", choices=DEVICE_QUANTITIES, default=None,
+        "--quantity",
+        choices=DEVICE_QUANTITIES,
+        default=None,
         help="also show this device quantity of the stored conditions (default: F_hz and "
         "S_n_per_m where the muscle has conditions)",
-    )  # fmt: skip
+    )
     p.add_argument("--plot", default=None, metavar="OUT.png", help="also draw the history")
     add_json(p)
     p.set_defaults(func=run_history)
@@ -337,35 +375,48 @@ def _register_history(dbsub: argparse._SubParsersAction) -> None:
 def run_history(args: argparse.Namespace) -> int:
     """Print (and plot) a muscle's history."""
     check_output_file(args.plot, "--plot", FIGURE_SUFFIXES)
-    hist = store.history(args.db, args.subject, args.muscle, side=args.side, model=args.model,
-                         source=_source(args))  # fmt: skip
+    hist = store.history(
+        args.db, args.subject, args.muscle, side=args.side, model=args.model, source=_source(args)
+    )
     if args.plot:
         save_figure(store.plot_history(hist), args.plot)
     if args.json:
         print_json(hist.to_dict())
         return 0
     has_conditions = any(r.kind == "condition" for r in hist.rows)
-    shown = [args.quantity] if args.quantity else (
-        ["F_hz", "S_n_per_m"] if has_conditions else [])  # fmt: skip
+    shown = [args.quantity] if args.quantity else (["F_hz", "S_n_per_m"] if has_conditions else [])
     rows = [
-        [r.session, r.source if r.kind != "condition" else "device condition",
-         r.model or "-", _summ(r.Pi_d), _summ(r.Pi_T),
-         *(_device_summ(r, q) for q in shown),
-         f"{r.n_taps['relaxed']}/{r.n_taps['tensed']}",
-         "-" if r.converged is None else ("yes" if r.converged else "NO")]
+        [
+            r.session,
+            r.source if r.kind != "condition" else "device condition",
+            r.model or "-",
+            _summ(r.Pi_d),
+            _summ(r.Pi_T),
+            *(_device_summ(r, q) for q in shown),
+            f"{r.n_taps['relaxed']}/{r.n_taps['tensed']}",
+            "-" if r.converged is None else ("yes" if r.converged else "NO"),
+        ]
         for r in hist.rows
-    ]  # fmt: skip
+    ]
     print(f"{_muscle_label(hist.subject, hist.muscle, hist.side)}: {len(rows)} session(s)")
-    print(format_table(rows, ["session", "source", "model", "Pi_d", "Pi_T", *shown,
-                              "taps r/t", "converged"]))  # fmt: skip
+    print(
+        format_table(
+            rows, ["session", "source", "model", "Pi_d", "Pi_T", *shown, "taps r/t", "converged"]
+        )
+    )
     for r in hist.rows:
         if r.device and "delta_F_hz" in r.device:
-            print(f"{r.session}: pair dF_hz {summary_text(r.device['delta_F_hz'], 3)}, "
-                  f"P(F loaded > reference) = {fmt(r.device['p_loaded_gt_reference_F_hz'], 3)}"
-                  + (f"; dS_n_per_m {summary_text(r.device['delta_S_n_per_m'], 3)}, "
-                     "P(S loaded > reference) = "
-                     f"{fmt(r.device['p_loaded_gt_reference_S_n_per_m'], 3)}"
-                     if "delta_S_n_per_m" in r.device else ""))  # fmt: skip
+            print(
+                f"{r.session}: pair dF_hz {summary_text(r.device['delta_F_hz'], 3)}, "
+                f"P(F loaded > reference) = {fmt(r.device['p_loaded_gt_reference_F_hz'], 3)}"
+                + (
+                    f"; dS_n_per_m {summary_text(r.device['delta_S_n_per_m'], 3)}, "
+                    "P(S loaded > reference) = "
+                    f"{fmt(r.device['p_loaded_gt_reference_S_n_per_m'], 3)}"
+                    if "delta_S_n_per_m" in r.device
+                    else ""
+                )
+            )
     pairs = sorted({(r.reference, r.loaded) for r in hist.rows if r.loaded})
     for ref, load in pairs:
         print(f"device export: reference {ref} -> loaded {load}")
@@ -449,30 +500,42 @@ def _register_compare(dbsub: argparse._SubParsersAction) -> None:
     p.add_argument("--from", dest="from_", required=True, metavar="A", help="session A")
     p.add_argument("--to", required=True, metavar="B", help="session B")
     p.add_argument(
-        "--threshold", type=float, default=0.1, metavar="T",
+        "--threshold",
+        type=float,
+        default=0.1,
+        metavar="T",
         help="relative change, e.g. 0.1 for 10 %% (default 0.1)",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--quantity", choices=(*DEVICE_QUANTITIES, "Pi_T", "Pi_d", "both"), default="both",
+        "--quantity",
+        choices=(*DEVICE_QUANTITIES, "Pi_T", "Pi_d", "both"),
+        default="both",
         help="what to compare: a device quantity of the stored conditions, or Pi_T / Pi_d "
         "of the analyses ('both', the default)",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--mdc95", type=float, default=None, metavar="X",
+        "--mdc95",
+        type=float,
+        default=None,
+        metavar="X",
         help="the site's MDC95 of the quantity from a reliability study (its unit), "
         "instead of the store's repeated sessions; taken as exact (a small study's MDC is "
         "uncertain: storing the study lets the store's sessions calibrate instead)",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--no-calibration", dest="calibrate", action="store_false",
+        "--no-calibration",
+        dest="calibrate",
+        action="store_false",
         help="compare the sessions' posteriors as they are (within-session uncertainty "
         "only, no between-session variance)",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--model", choices=MODELS, default=None, metavar="MODEL",
-        help="compare analyses of this model, %(choices)s (default: that of A's latest "
-        "analysis)",
-    )  # fmt: skip
+        "--model",
+        choices=MODELS,
+        default=None,
+        metavar="MODEL",
+        help="compare analyses of this model, %(choices)s (default: that of A's latest analysis)",
+    )
     _add_source(p, "compare")
     add_seed(p)
     add_json(p)
@@ -491,33 +554,62 @@ def run_compare(args: argparse.Namespace) -> int:
     if args.mdc95 is not None and len(qs) != 1:
         raise InputError("--mdc95", "applies to one quantity", "give --quantity too")
     cmp_ = store.compare_sessions(
-        args.db, args.subject, args.muscle, args.from_, args.to, side=args.side,
-        quantities=qs, threshold=args.threshold, model=args.model,
-        source=_source(args), calibrate=args.calibrate, mdc95=args.mdc95, rng=args.seed,
-    )  # fmt: skip
+        args.db,
+        args.subject,
+        args.muscle,
+        args.from_,
+        args.to,
+        side=args.side,
+        quantities=qs,
+        threshold=args.threshold,
+        model=args.model,
+        source=_source(args),
+        calibrate=args.calibrate,
+        mdc95=args.mdc95,
+        rng=args.seed,
+    )
     if args.json:
         print_json(cmp_.to_dict())
         return 0
     t = args.threshold
     what = "condition" if cmp_.kind == "condition" else "analysis"
     model = f" ({cmp_.model} model)" if cmp_.model else ""
-    print(f"{_muscle_label(cmp_.subject, cmp_.muscle, cmp_.side)}{model}: "
-          f"{cmp_.from_session} ({what} {cmp_.from_analysis}) -> {cmp_.to_session} "
-          f"({what} {cmp_.to_analysis})")  # fmt: skip
+    print(
+        f"{_muscle_label(cmp_.subject, cmp_.muscle, cmp_.side)}{model}: "
+        f"{cmp_.from_session} ({what} {cmp_.from_analysis}) -> {cmp_.to_session} "
+        f"({what} {cmp_.to_analysis})"
+    )
     if cmp_.kind == "condition":
         print(f"device condition: {cmp_.reference}")
     elif cmp_.source != store.SOURCES[0]:
         print(f"device export: reference {cmp_.reference} -> loaded {cmp_.loaded}")
     rows = [
-        [q, _summ(c.from_summary), _summ(c.to_summary), _summ(c.ratio),
-         _p(c.p_change, c.mcse_change), _p(c.p_increase, c.mcse_increase),
-         _p(c.p_decrease, c.mcse_decrease)]
+        [
+            q,
+            _summ(c.from_summary),
+            _summ(c.to_summary),
+            _summ(c.ratio),
+            _p(c.p_change, c.mcse_change),
+            _p(c.p_increase, c.mcse_increase),
+            _p(c.p_decrease, c.mcse_decrease),
+        ]
         for q, c in cmp_.changes.items()
-    ]  # fmt: skip
+    ]
     pct = f"{t:.0%}" if t * 100 == round(t * 100) else f"{t:g}"
-    print(format_table(rows, ["quantity", "from", "to", "ratio to/from",
-                              f"P(|change| > {pct})", f"P(up > {pct})",
-                              f"P(down > {pct})"]))  # fmt: skip
+    print(
+        format_table(
+            rows,
+            [
+                "quantity",
+                "from",
+                "to",
+                "ratio to/from",
+                f"P(|change| > {pct})",
+                f"P(up > {pct})",
+                f"P(down > {pct})",
+            ],
+        )
+    )
     for q, c in cmp_.changes.items():
         if c.calibration:
             cal = c.calibration
@@ -556,9 +648,13 @@ def _register_fatigue(dbsub: argparse._SubParsersAction) -> None:
     _add_db(p)
     _add_muscle(p)
     p.add_argument(
-        "--activation", nargs="+", type=float, required=True, metavar="U",
+        "--activation",
+        nargs="+",
+        type=float,
+        required=True,
+        metavar="U",
         help="effort (0..1) from each analysed session until the next, in session order",
-    )  # fmt: skip
+    )
     p.add_argument("--endurance", metavar="ENDURANCE.csv", help="fresh holds to failure")
     p.add_argument(
         "--model",
@@ -587,10 +683,16 @@ def run_fatigue(args: argparse.Namespace) -> int:
 
     endurance = read_endurance(args.endurance) if args.endurance else None
     result = store.fit_history_fatigue(
-        args.db, args.subject, args.muscle, args.activation, side=args.side,
-        model=args.model, source=_source(args),
-        endurance=endurance, rng=args.seed,
-    )  # fmt: skip
+        args.db,
+        args.subject,
+        args.muscle,
+        args.activation,
+        side=args.side,
+        model=args.model,
+        source=_source(args),
+        endurance=endurance,
+        rng=args.seed,
+    )
     if args.plot:
         save_figure(plot_fatigue_fit(result), args.plot)
     out = result.to_dict()

@@ -117,18 +117,24 @@ def _register_fit(actions: argparse._SubParsersAction) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--series", metavar="SERIES.csv", help="probe series file")
     src.add_argument(
-        "--manifest", metavar="MANIFEST.csv",
+        "--manifest",
+        metavar="MANIFEST.csv",
         help="tap recordings of the probes (a muscle-state posterior per probe)",
-    )  # fmt: skip
+    )
     p.add_argument("--endurance", metavar="ENDURANCE.csv", help="fresh holds to failure")
     p.add_argument(
-        "--joint", choices=tuple(ENDURANCE_POWER_LAW), default="general",
+        "--joint",
+        choices=tuple(ENDURANCE_POWER_LAW),
+        default="general",
         help="centre the priors on this joint region's published numbers (default general)",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--tap-ms", type=float, default=15.0, metavar="MS",
+        "--tap-ms",
+        type=float,
+        default=15.0,
+        metavar="MS",
         help="with --manifest: duration of the tap force [ms] (default 15)",
-    )  # fmt: skip
+    )
     p.add_argument("--plot", metavar="OUT.png", help="write the posterior predictive figure")
     p.add_argument("--save", metavar="RESULT.nc", help="save the ArviZ InferenceData (netCDF)")
     add_seed(p)
@@ -160,11 +166,13 @@ def _register_simulate(actions: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument(
-        "--joint", choices=tuple(ENDURANCE_POWER_LAW), default="general",
+        "--joint",
+        choices=tuple(ENDURANCE_POWER_LAW),
+        default="general",
         help="default parameters from this joint region (default general: "
         f"c_inf {g.c_inf:.3f}, tau_F_s {g.tau_F_s:.1f}, tau_R_s {g.tau_R_s:.1f}, "
         f"b0_s {g.b0_s:g}, b1 {g.b1:g})",
-    )  # fmt: skip
+    )
     p.add_argument("--pi-t-max", type=float, default=3.0, help="fresh maximal Pi_T (default 3)")
     p.add_argument("--c-inf", type=float, help="asymptotic capacity, 0..1")
     p.add_argument("--tau-f-s", type=float, help="fatigue time constant [s]")
@@ -172,23 +180,31 @@ def _register_simulate(actions: argparse._SubParsersAction) -> None:
     p.add_argument("--b0-s", type=float, help="endurance scale b0 [s]")
     p.add_argument("--b1", type=float, help="endurance exponent b1 (< 0)")
     p.add_argument(
-        "--probe-sd", type=float, default=0.05,
+        "--probe-sd",
+        type=float,
+        default=0.05,
         help="relative sd of a probe (default 0.05 = 5 %%)",
-    )  # fmt: skip
+    )
     p.add_argument("--hold-s", type=float, default=120.0, help="maximal hold [s] (default 120)")
     p.add_argument(
-        "--loads", default=",".join(f"{u:g}" for u in BENCHMARK_ENDURANCE_LOADS),
+        "--loads",
+        default=",".join(f"{u:g}" for u in BENCHMARK_ENDURANCE_LOADS),
         help="relative loads of the endurance trials (default 0.3,0.5,0.7,0.9)",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--scatter", type=float, default=0.08,
+        "--scatter",
+        type=float,
+        default=0.08,
         help="log-scale scatter of endurance times (default 0.08)",
-    )  # fmt: skip
+    )
     p.add_argument("--no-endurance", action="store_true", help="do not write ENDURANCE.csv")
     p.add_argument(
-        "--taps", type=int, default=0, metavar="K",
+        "--taps",
+        type=int,
+        default=0,
+        metavar="K",
         help="also simulate K taps per probe (and 8 relaxed) with a MANIFEST.csv",
-    )  # fmt: skip
+    )
     p.add_argument("--pi-d", type=float, default=0.16, help="with --taps: Pi_d (default 0.16)")
     p.add_argument(
         "--f0-hz", type=float, default=15.0, help="with --taps: relaxed frequency [Hz] (15)"
@@ -224,12 +240,17 @@ def run_fit(args: argparse.Namespace) -> int:
     endurance = read_endurance(args.endurance) if args.endurance else None
     if args.manifest:
         res = fit_protocol_manifest(
-            args.manifest, endurance, prior=prior, config=config,
-            tap_duration_s=args.tap_ms / 1e3, rng=args.seed,
-        )  # fmt: skip
+            args.manifest,
+            endurance,
+            prior=prior,
+            config=config,
+            tap_duration_s=args.tap_ms / 1e3,
+            rng=args.seed,
+        )
     else:
-        res = fit_fatigue(read_series(args.series), endurance, prior=prior, config=config,
-                          rng=args.seed)  # fmt: skip
+        res = fit_fatigue(
+            read_series(args.series), endurance, prior=prior, config=config, rng=args.seed
+        )
     if plot is not None:
         save_figure(plot_fatigue_fit(res), plot)
     if save is not None:
@@ -258,9 +279,10 @@ def _text(res: FatigueResult) -> str:
         out.append("  " + "; ".join(d.reasons))
     if res.probes is not None:
         s = res.probes.series
-        prow = [[t, u, f"{m:.4g} ± {sd:.2g}"]
-                for t, u, m, sd in zip(s.time_s, s.activation, s.Pi_T_mean, s.Pi_T_sd,
-                                       strict=True)]  # fmt: skip
+        prow = [
+            [t, u, f"{m:.4g} ± {sd:.2g}"]
+            for t, u, m, sd in zip(s.time_s, s.activation, s.Pi_T_mean, s.Pi_T_sd, strict=True)
+        ]
         out.append("")
         out.append(format_table(prow, ["time [s]", "activation", "Pi_T (state posterior)"]))
         for f, e in res.probes.rejected:
@@ -279,11 +301,17 @@ def _loads(text: str) -> list[float]:
     try:
         values = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
-        raise InputError("--loads", f"{text!r} is not a list of numbers",
-                         "give comma-separated loads, e.g. 0.3,0.5,0.7,0.9") from None  # fmt: skip
+        raise InputError(
+            "--loads",
+            f"{text!r} is not a list of numbers",
+            "give comma-separated loads, e.g. 0.3,0.5,0.7,0.9",
+        ) from None
     if not values or not all(0.0 < v < 1.0 for v in values):
-        raise InputError("--loads", f"{text!r}: loads must lie in (0, 1)",
-                         "give fractions of fresh MVC, e.g. 0.3,0.5,0.7,0.9")  # fmt: skip
+        raise InputError(
+            "--loads",
+            f"{text!r}: loads must lie in (0, 1)",
+            "give fractions of fresh MVC, e.g. 0.3,0.5,0.7,0.9",
+        )
     return values
 
 
@@ -291,9 +319,12 @@ def run_simulate(args: argparse.Namespace) -> int:
     """Simulate and write the protocol files."""
     base = reference_curves(args.joint)
     values = {
-        "c_inf": args.c_inf, "tau_F_s": args.tau_f_s, "tau_R_s": args.tau_r_s,
-        "b0_s": args.b0_s, "b1": args.b1,
-    }  # fmt: skip
+        "c_inf": args.c_inf,
+        "tau_F_s": args.tau_f_s,
+        "tau_R_s": args.tau_r_s,
+        "b0_s": args.b0_s,
+        "b1": args.b1,
+    }
     params = {k: (getattr(base, k) if v is None else v) for k, v in values.items()}
     try:
         curves = FatigueCurves(**params)
@@ -312,8 +343,9 @@ def run_simulate(args: argparse.Namespace) -> int:
     loads = None if args.no_endurance else _loads(args.loads)
     gen_series, gen_trials, gen_taps = spawn(args.seed, 3)
     try:
-        series = simulate_protocol(curves, args.pi_t_max, probe_rel_sd=args.probe_sd,
-                                   hold_s=args.hold_s, rng=gen_series)  # fmt: skip
+        series = simulate_protocol(
+            curves, args.pi_t_max, probe_rel_sd=args.probe_sd, hold_s=args.hold_s, rng=gen_series
+        )
     except ValueError as exc:
         raise InputError("--hold-s", str(exc), "give a multiple of 10 s, e.g. 120") from None
     out = Path(args.out)
@@ -325,18 +357,31 @@ def run_simulate(args: argparse.Namespace) -> int:
         written.append(write_endurance(out / "ENDURANCE.csv", trials))
     if args.taps:
         try:
-            written.append(simulate_probe_manifest(
-                out / "taps", curves, args.pi_t_max, time_s=series.time_s,
-                activation=series.activation, Pi_d=args.pi_d, f0_hz=args.f0_hz,
-                k_probe=args.taps, snr_db=args.snr_db, rng=gen_taps,
-            ))  # fmt: skip
+            written.append(
+                simulate_probe_manifest(
+                    out / "taps",
+                    curves,
+                    args.pi_t_max,
+                    time_s=series.time_s,
+                    activation=series.activation,
+                    Pi_d=args.pi_d,
+                    f0_hz=args.f0_hz,
+                    k_probe=args.taps,
+                    snr_db=args.snr_db,
+                    rng=gen_taps,
+                )
+            )
         except ValueError as exc:
             raise InputError(
                 "arguments", str(exc), "see bayesmuscle fatigue simulate --help"
             ) from None
-    truth = {"Pi_T_max": args.pi_t_max, **params, "probe_rel_sd": args.probe_sd,
-             "endurance_log_sd": None if loads is None else args.scatter,
-             "seed": args.seed}  # fmt: skip
+    truth = {
+        "Pi_T_max": args.pi_t_max,
+        **params,
+        "probe_rel_sd": args.probe_sd,
+        "endurance_log_sd": None if loads is None else args.scatter,
+        "seed": args.seed,
+    }
     atomic_write_text(out / "truth.json", json.dumps(truth, indent=2) + "\n")
     if args.json:
         print_json({"files": [str(p) for p in written], "truth": str(out / "truth.json")})

@@ -34,9 +34,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     u.add_argument("-o", "--output", required=True, metavar="F.png", help="image file to write")
     u.add_argument(
-        "--beta0", type=float, nargs="+", default=[0.5, 1.0, 1.6], metavar="B",
+        "--beta0",
+        type=float,
+        nargs="+",
+        default=[0.5, 1.0, 1.6],
+        metavar="B",
         help="relaxed decrements for the exact curves (default 0.5 1.0 1.6)",
-    )  # fmt: skip
+    )
     add_json(u)
     u.set_defaults(func=run)
     t = figs.add_parser(

@@ -51,14 +51,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("file", metavar="FILE", help="tap CSV (time_s,acceleration_m_s2)")
     p.add_argument(
-        "--track", metavar="OUT.csv", default=None,
+        "--track",
+        metavar="OUT.csv",
+        default=None,
         help="write one row per filtered sample: " + ",".join(TRACK_HEADER),
-    )  # fmt: skip
+    )
     p.add_argument("--plot", metavar="OUT.png", default=None, help="save the filter figure")
     p.add_argument(
-        "--tap-ms", type=float, default=15.0,
+        "--tap-ms",
+        type=float,
+        default=15.0,
         help="duration of the tap force [ms]; filtering starts after it (default 15)",
-    )  # fmt: skip
+    )
     add_json(p)
     p.set_defaults(func=run)
 
@@ -97,8 +101,11 @@ def run(args: argparse.Namespace) -> int:
         return status
     print(f"file      {args.file}")
     print(f"samples   {result.time_s.size} filtered (from t = {result.time_s[0]:.4f} s)")
-    for name, est, digits in (("n", result.n, 4), ("beta", result.beta, 4),
-                              ("f_hz", result.f_hz, 5)):  # fmt: skip
+    for name, est, digits in (
+        ("n", result.n, 4),
+        ("beta", result.beta, 4),
+        ("f_hz", result.f_hz, 5),
+    ):
         print(f"{name:<9} {fmt(est.mean, digits)} ± {fmt(est.sd, 2)}")
     print(
         f"          (smoothed, at t = {result.time_s[result.summary_index]:.4f} s where n "

@@ -50,13 +50,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pi-t", type=float, default=3.0, help="tension complex Pi_T (3)")
     p.add_argument("--f0-hz", type=float, default=15.0, help="relaxed damped frequency [Hz]")
     p.add_argument(
-        "--r-alpha", type=float, default=1.0,
+        "--r-alpha",
+        type=float,
+        default=1.0,
         help="decay-rate ratio tensed/relaxed (1 = the paper's model)",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--state", choices=("relaxed", "tensed", "both"), default="both",
+        "--state",
+        choices=("relaxed", "tensed", "both"),
+        default="both",
         help="which multiscans to write (default both)",
-    )  # fmt: skip
+    )
     p.add_argument("--k", type=int, default=8, help="taps per state (default 8)")
     p.add_argument("--snr-db", type=float, default=30.0, help="signal-to-noise ratio [dB]")
     p.add_argument("--cv-n", type=float, default=0.03, help="tap-to-tap scatter of n (0.03)")
@@ -65,39 +69,59 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--n-modes", type=int, default=1, help="odd modes per tap (default 1)")
     p.add_argument(
-        "--layer-time-constant-s", type=float, default=None, metavar="B",
+        "--layer-time-constant-s",
+        type=float,
+        default=None,
+        metavar="B",
         help="use the exact three-element layer with this time constant [s]",
-    )  # fmt: skip
+    )
     g = p.add_argument_group(
         "deviations from the one-mode model",
         "real taps are not one damped sinusoid in white noise; each option adds one "
         "deviation (their truth stays Pi_d and Pi_T of the physical parameters)",
     )
     g.add_argument(
-        "--noise-rho", type=float, default=0.0, metavar="RHO",
+        "--noise-rho",
+        type=float,
+        default=0.0,
+        metavar="RHO",
         help="AR(1) noise with this lag-1 correlation (0 = white; SNR on its variance)",
-    )  # fmt: skip
+    )
     g.add_argument(
-        "--creep-fraction", type=float, default=0.0, metavar="F",
+        "--creep-fraction",
+        type=float,
+        default=0.0,
+        metavar="F",
         help="baseline creep after the tap, signed fraction of the peak (e.g. 0.03)",
-    )  # fmt: skip
+    )
     g.add_argument(
-        "--creep-ms", type=float, default=100.0, metavar="MS",
+        "--creep-ms",
+        type=float,
+        default=100.0,
+        metavar="MS",
         help="time constant of the creep [ms] (default 100)",
-    )  # fmt: skip
+    )
     g.add_argument(
-        "--third-mode-fraction", type=float, default=0.0, metavar="F",
+        "--third-mode-fraction",
+        type=float,
+        default=0.0,
+        metavar="F",
         help="tensed taps get mode 3 at this fraction of mode 1's amplitude (e.g. 0.1)",
-    )  # fmt: skip
+    )
     g.add_argument(
-        "--spoil", choices=SPOIL_KINDS, default=None,
+        "--spoil",
+        choices=SPOIL_KINDS,
+        default=None,
         help="spoil one tap per multiscan (a random tap; parameters drawn at random)",
-    )  # fmt: skip
+    )
     g.add_argument(
-        "--random-deviations", type=float, default=None, metavar="P",
+        "--random-deviations",
+        type=float,
+        default=None,
+        metavar="P",
         help="draw a random mix of deviations, each present with probability P "
         "(not with the options above)",
-    )  # fmt: skip
+    )
     p.add_argument("--fs-hz", type=float, default=3200.0, help="sampling rate [Hz]")
     p.add_argument("--duration-s", type=float, default=0.4, help="recording length [s]")
     p.add_argument("--tap-ms", type=float, default=15.0, help="tap duration [ms]")
@@ -151,11 +175,20 @@ def run(args: argparse.Namespace) -> int:
     try:
         deviations = _deviations(args, state, k_rel, k_ten)
         ms = simulate_muscle(
-            state, k_relaxed=k_rel, k_tensed=k_ten, n_modes=args.n_modes, rng=args.seed,
-            snr_db=args.snr_db, cv_n=args.cv_n, cv_omega=args.cv_omega, fs_hz=args.fs_hz,
-            duration_s=args.duration_s, tap_duration_s=args.tap_ms / 1e3,
-            layer_time_constant_s=args.layer_time_constant_s, deviations=deviations,
-        )  # fmt: skip
+            state,
+            k_relaxed=k_rel,
+            k_tensed=k_ten,
+            n_modes=args.n_modes,
+            rng=args.seed,
+            snr_db=args.snr_db,
+            cv_n=args.cv_n,
+            cv_omega=args.cv_omega,
+            fs_hz=args.fs_hz,
+            duration_s=args.duration_s,
+            tap_duration_s=args.tap_ms / 1e3,
+            layer_time_constant_s=args.layer_time_constant_s,
+            deviations=deviations,
+        )
     except InputError as exc:
         raise InputError(
             "arguments",

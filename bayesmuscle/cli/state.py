@@ -117,9 +117,13 @@ def run(args: argparse.Namespace) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ConvergenceWarning)
         result = analyze_state(
-            inputs["relaxed"], inputs["tensed"], model=args.model, compare=args.loo,
-            tap_duration_s=tap_s, rng=args.seed,
-        )  # fmt: skip
+            inputs["relaxed"],
+            inputs["tensed"],
+            model=args.model,
+            compare=args.loo,
+            tap_duration_s=tap_s,
+            rng=args.seed,
+        )
     if save is not None:
         save_state_result(result, save)
     if args.plot:

@@ -85,18 +85,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("files", nargs="+", metavar="FILE", help="tap CSV files")
     p.add_argument(
-        "--tap-ms", type=float, default=15.0, metavar="MS",
-        help="duration of the tap force [ms]; the free oscillation starts after it "
-        "(default 15)",
-    )  # fmt: skip
+        "--tap-ms",
+        type=float,
+        default=15.0,
+        metavar="MS",
+        help="duration of the tap force [ms]; the free oscillation starts after it (default 15)",
+    )
     p.add_argument(
-        "--probe-mass-kg", type=float, default=DEFAULT_PROBE_MASS_KG, metavar="KG",
+        "--probe-mass-kg",
+        type=float,
+        default=DEFAULT_PROBE_MASS_KG,
+        metavar="KG",
         help=f"probe mass for the stiffness S [kg] (default {DEFAULT_PROBE_MASS_KG})",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--plot", metavar="OUT.png",
+        "--plot",
+        metavar="OUT.png",
         help="draw each tap: data with the 95 %% predictive band, residuals, residual ACF",
-    )  # fmt: skip
+    )
     add_seed(p)
     add_json(p)
     add_progress(p)

@@ -425,11 +425,20 @@ def _approximation(log_prob, x0: NDArray, prior: FatiguePrior, cfg: SamplerConfi
         # never longer than the main run (cheap configurations stay cheap)
         steps = min(_PILOT_CONFIG.n_steps, cfg.n_steps)
         warmup = min(_PILOT_CONFIG.n_warmup, cfg.n_warmup) // (k + 1)
-        pilot_cfg = dataclasses.replace(_PILOT_CONFIG, progress=cfg.progress, n_warmup=warmup,
-                                        n_steps=steps, max_steps=steps)  # fmt: skip
-        pilot = sample(log_prob, start, names=_SAMPLED, config=pilot_cfg, vectorize=True,
-                       rng=gen, label=f"fatigue pilot {k + 1}", warn=False,
-                       approximation=proposal)  # fmt: skip
+        pilot_cfg = dataclasses.replace(
+            _PILOT_CONFIG, progress=cfg.progress, n_warmup=warmup, n_steps=steps, max_steps=steps
+        )
+        pilot = sample(
+            log_prob,
+            start,
+            names=_SAMPLED,
+            config=pilot_cfg,
+            vectorize=True,
+            rng=gen,
+            label=f"fatigue pilot {k + 1}",
+            warn=False,
+            approximation=proposal,
+        )
         draws = pilot.flat()
         cov = np.cov(draws.T) + 1e-10 * np.eye(mode.size)
         try:

@@ -63,8 +63,23 @@ ENDURANCE_HEADER = ("relative_load", "endurance_s")
 
 #: Probe times during the rest after the hold, seconds after the hold ends: spacing
 #: grows from 5 s to 2 min, ending 13 min after a 2-min hold (15 min in all).
-REST_PROBE_OFFSETS_S = (5.0, 10.0, 20.0, 30.0, 45.0, 60.0, 90.0, 120.0, 180.0, 240.0,
-                        330.0, 420.0, 540.0, 660.0, 780.0)  # fmt: skip
+REST_PROBE_OFFSETS_S = (
+    5.0,
+    10.0,
+    20.0,
+    30.0,
+    45.0,
+    60.0,
+    90.0,
+    120.0,
+    180.0,
+    240.0,
+    330.0,
+    420.0,
+    540.0,
+    660.0,
+    780.0,
+)
 
 #: Relative loads of the four endurance trials of the issue-6 benchmark.
 BENCHMARK_ENDURANCE_LOADS = (0.3, 0.5, 0.7, 0.9)
@@ -82,8 +97,12 @@ def _check_series(
     time_s: NDArray, activation: NDArray, mean: NDArray, sd: NDArray, where: Where
 ) -> None:
     """Value checks shared by the reader and :class:`ProbeSeries` (row index -> place)."""
-    for name, col in (("time_s", time_s), ("activation", activation),
-                      ("Pi_T_mean", mean), ("Pi_T_sd", sd)):  # fmt: skip
+    for name, col in (
+        ("time_s", time_s),
+        ("activation", activation),
+        ("Pi_T_mean", mean),
+        ("Pi_T_sd", sd),
+    ):
         bad = np.flatnonzero(~np.isfinite(col))
         if bad.size:
             raise InputError(

@@ -125,9 +125,12 @@ def _student_t(
     q = np.sum(sol * sol, axis=1)
     log_det = float(np.sum(np.log(np.diag(chol))))
     log_q = (
-        gammaln(0.5 * (nu + d)) - gammaln(0.5 * nu) - 0.5 * d * math.log(nu * math.pi)
-        - log_det - 0.5 * (nu + d) * np.log1p(q / nu)
-    )  # fmt: skip
+        gammaln(0.5 * (nu + d))
+        - gammaln(0.5 * nu)
+        - 0.5 * d * math.log(nu * math.pi)
+        - log_det
+        - 0.5 * (nu + d) * np.log1p(q / nu)
+    )
     return x, log_q
 
 

@@ -142,9 +142,14 @@ class SamplerConfig:
 
     def __post_init__(self) -> None:
         for name in (
-            "n_walkers", "n_ensembles", "n_warmup", "n_steps", "max_steps", "n_keep",
+            "n_walkers",
+            "n_ensembles",
+            "n_warmup",
+            "n_steps",
+            "max_steps",
+            "n_keep",
             "min_draws_per_chain",
-        ):  # fmt: skip
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | np.integer):
                 raise TypeError(f"{name} must be an integer")
@@ -515,9 +520,12 @@ def _run(sampler, state, n: int, progress: bool, desc: str) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         sampler.run_mcmc(
-            state, n, progress=progress, progress_kwargs={"desc": desc},
+            state,
+            n,
+            progress=progress,
+            progress_kwargs={"desc": desc},
             skip_initial_state_check=True,
-        )  # fmt: skip
+        )
 
 
 def _moment_match(warm: NDArray, fallback: tuple[ArrayLike, ArrayLike] | None):
@@ -804,9 +812,10 @@ def load_netcdf(path: str | os.PathLike[str]):
         idata = az.from_netcdf(p)
     except Exception as exc:  # h5py/xarray raise many types for a bad file
         raise InputError(
-            str(p), f"is not a readable netCDF result ({type(exc).__name__})",
+            str(p),
+            f"is not a readable netCDF result ({type(exc).__name__})",
             "give a file written by bayesmuscle (--save RESULT.nc)",
-        ) from exc  # fmt: skip
+        ) from exc
     if "posterior" not in idata.groups():
         raise InputError(str(p), "has no posterior group", "give a bayesmuscle result file")
     # load into memory and close the file so it can be replaced or deleted
@@ -1026,9 +1035,13 @@ def laplace(
             )
         )
         res = minimize(
-            neg, x, jac=True, method="L-BFGS-B", bounds=box,
+            neg,
+            x,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=box,
             options={"maxiter": 500, "ftol": 1e-12, "gtol": 1e-6},
-        )  # fmt: skip
+        )
         f_res = value(res.x)
         if math.isfinite(f_res) and f_res >= f:  # else f, g, H are still those at x
             x = res.x

@@ -486,9 +486,13 @@ def _laplace_cov(theta: NDArray, data: TapData) -> NDArray[np.float64]:
     amp = math.hypot(b1, b2)
     try:
         crb = crb_damped_sinusoid(
-            data.time_s, amplitude=amp, alpha_per_s=a, omega_rad_s=w,
-            phase_rad=math.atan2(-b2, b1), noise_sd=sigma,
-        )  # fmt: skip
+            data.time_s,
+            amplitude=amp,
+            alpha_per_s=a,
+            omega_rad_s=w,
+            phase_rad=math.atan2(-b2, b1),
+            noise_sd=sigma,
+        )
         c = crb.covariance[1:3, 1:3]
         jac = np.array([[1.0 / a, -1.0 / w], [0.0, 1.0 / w]])
         cov = jac @ c @ jac.T
@@ -805,14 +809,31 @@ def analyze_tap(
     post, internals = posterior_variables(fit.model, result.samples, data, gen)
     checks = checks._replace(ppp=predictive_p_value(fit.model, internals, data, gen))
     idata = _build_idata(
-        result, post, internals, fit.model, data, prior, device, gen, pointwise, predictive,
+        result,
+        post,
+        internals,
+        fit.model,
+        data,
+        prior,
+        device,
+        gen,
+        pointwise,
+        predictive,
         {"posterior_method": used, "khat": khat, "checks": checks, "tried": selection.tried},
-    )  # fmt: skip
+    )
     return TapResult(
-        idata, device, **_summaries(idata.posterior), diagnostics=result.diagnostics,
-        prior=prior, source=recording.source, tap_model=fit.model.descriptor, checks=checks,
-        method=used, khat=khat, models_tried=selection.tried,
-    )  # fmt: skip
+        idata,
+        device,
+        **_summaries(idata.posterior),
+        diagnostics=result.diagnostics,
+        prior=prior,
+        source=recording.source,
+        tap_model=fit.model.descriptor,
+        checks=checks,
+        method=used,
+        khat=khat,
+        models_tried=selection.tried,
+    )
 
 
 def _build_idata(
@@ -897,18 +918,31 @@ def load_tap_result(path: str | os.PathLike[str]) -> TapResult:
     checks = None
     if qc is not None:
         checks = TapChecks(
-            tuple(qc["flags"]), tuple(qc["reasons"]), int(qc["n_positive_peaks"]),
-            float(qc["snr_db"]), float(qc["ljung_box_q"]), float(qc["ljung_box_p"]),
-            int(qc["ljung_box_lags"]), float(qc["max_abs_z"]), qc.get("ppp"),
-        )  # fmt: skip
+            tuple(qc["flags"]),
+            tuple(qc["reasons"]),
+            int(qc["n_positive_peaks"]),
+            float(qc["snr_db"]),
+            float(qc["ljung_box_q"]),
+            float(qc["ljung_box_p"]),
+            int(qc["ljung_box_lags"]),
+            float(qc["max_abs_z"]),
+            qc.get("ppp"),
+        )
     khat = float(attrs.get("khat", math.nan))
     tried = tuple(
         (str(m), math.nan if e is None else float(e))
         for m, e in json.loads(attrs.get("models_tried", "[]"))
     )
     return TapResult(
-        idata, device, **_summaries(idata.posterior), diagnostics=diagnostics_of(idata),
-        prior=prior, source=source, tap_model=str(attrs.get("tap_model", _ONE_MODE)),
-        checks=checks, method=str(attrs.get("posterior_method", "emcee")),
-        khat=khat, models_tried=tried,
-    )  # fmt: skip
+        idata,
+        device,
+        **_summaries(idata.posterior),
+        diagnostics=diagnostics_of(idata),
+        prior=prior,
+        source=source,
+        tap_model=str(attrs.get("tap_model", _ONE_MODE)),
+        checks=checks,
+        method=str(attrs.get("posterior_method", "emcee")),
+        khat=khat,
+        models_tried=tried,
+    )

@@ -205,9 +205,15 @@ class TapData:
         y.setflags(write=False)
         blk.setflags(write=False)
         return cls(
-            y, float(dt_s), float(t_start_s), source, blk, float(y @ y), float(y.sum()),
+            y,
+            float(dt_s),
+            float(t_start_s),
+            source,
+            blk,
+            float(y @ y),
+            float(y.sum()),
             float(y[:-1] @ y[1:]),
-        )  # fmt: skip
+        )
 
     @classmethod
     def from_recording(cls, recording: Recording) -> TapData:

@@ -188,9 +188,18 @@ def estimate_from_fit(source: str, fit: ModelFit, checks: TapChecks | None = Non
     flags = checks.flags if checks is not None else ()
     reasons = checks.reasons if checks is not None else ()
     return TapEstimate(
-        source, mean, cov, beta, f_hz, tuple(names), mean_full, cov_full,
-        fit.model.descriptor, tuple(flags), tuple(reasons),
-    )  # fmt: skip
+        source,
+        mean,
+        cov,
+        beta,
+        f_hz,
+        tuple(names),
+        mean_full,
+        cov_full,
+        fit.model.descriptor,
+        tuple(flags),
+        tuple(reasons),
+    )
 
 
 def stage1_tap(

@@ -498,9 +498,24 @@ def family_conditional(model: TapModel, phi: ArrayLike, data: TapData) -> Family
     offset = (ne.rhs[:, -1] - np.sum(c.ax * b, axis=1)) / c.a11
     s = blk.rss + np.sum((1.0 - shrink_b) * blk.r, axis=1)
     return FamilyConditional(
-        np.concatenate([b, offset[:, None]], axis=1), s, data.n - 1, shrink, c.chol, c.scale,
-        c.a11, c.ax, ne.rhs[:, -1], c.u, c.bhat, blk.rss, blk.r, log_w, blk.g, block, ne.rho,
-    )  # fmt: skip
+        np.concatenate([b, offset[:, None]], axis=1),
+        s,
+        data.n - 1,
+        shrink,
+        c.chol,
+        c.scale,
+        c.a11,
+        c.ax,
+        ne.rhs[:, -1],
+        c.u,
+        c.bhat,
+        blk.rss,
+        blk.r,
+        log_w,
+        blk.g,
+        block,
+        ne.rho,
+    )
 
 
 def draw_linear(

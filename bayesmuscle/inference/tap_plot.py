@@ -88,8 +88,11 @@ def plot_taps(results: Sequence[TapResult], labels: Sequence[str] | None = None)
         ax.axhspan(-1.96 * sigma, 1.96 * sigma, color="C0", alpha=0.2, lw=0, label="95 % noise")
         ax.plot(t_ms, resid, color="k", lw=0.5)
         ax.axhline(0.0, color="C0", lw=0.8)
-        ax.set(xlabel="time from tap onset [ms]", ylabel="residual [m/s²]",
-               title=f"residuals ({res.tap_model})")  # fmt: skip
+        ax.set(
+            xlabel="time from tap onset [ms]",
+            ylabel="residual [m/s²]",
+            title=f"residuals ({res.tap_model})",
+        )
         ax.title.set_fontsize(8)
         ax.legend(loc="upper right", fontsize=7)
         ax = axes[i, 2]

@@ -149,9 +149,16 @@ def draw_phi(
         return np.clip(x, box[0] + 1e-9, box[1] - 1e-9)
 
     result = sample(
-        log_prob, initial, names=names, config=config, vectorize=True, rng=gen,
-        label=label, warn=warn, approximation=(fit.phi, fit.cov),
-    )  # fmt: skip
+        log_prob,
+        initial,
+        names=names,
+        config=config,
+        vectorize=True,
+        rng=gen,
+        label=label,
+        warn=warn,
+        approximation=(fit.phi, fit.cov),
+    )
     return _with_pileup(result, box, label, warn), "emcee", khat
 
 

@@ -43,8 +43,17 @@ def test_help_has_the_options_and_an_example(capsys):
         main(["batch", "--help"])
     assert exc.value.code == 0
     out = capsys.readouterr().out
-    for option in ("--out", "--workers", "--scheduler", "--db", "--model", "--seed",
-                   "--progress", "--no-progress", "example:"):  # fmt: skip
+    for option in (
+        "--out",
+        "--workers",
+        "--scheduler",
+        "--db",
+        "--model",
+        "--seed",
+        "--progress",
+        "--no-progress",
+        "example:",
+    ):
         assert option in out
 
 
@@ -81,9 +90,12 @@ def test_kill_and_resume_loses_nothing(tmp_path, capsys, fast):
     # a run killed (with its worker) as soon as its first result is written
     out = tmp_path / "killed"
     records = out / "analyses"
-    proc = subprocess.Popen([sys.executable, "-c", DRIVER, *args, "--out", str(out)],
-                            start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE)  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, "-c", DRIVER, *args, "--out", str(out)],
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     try:
         deadline = time.monotonic() + KILL_TIMEOUT_S
         while not list(records.glob("*.json")):
@@ -101,11 +113,13 @@ def test_kill_and_resume_loses_nothing(tmp_path, capsys, fast):
     assert main([*args, "--out", str(out)]) == 0
     summary = capsys.readouterr().out
     assert f"6 analyses: {6 - len(first)} done, {len(first)} skipped, 0 failed" in summary
-    assert {p: (p2.stat().st_ino, p2.stat().st_mtime_ns) for p, p2 in
-            ((n, records / n) for n in first)} == first  # fmt: skip
+    assert {
+        p: (p2.stat().st_ino, p2.stat().st_mtime_ns) for p, p2 in ((n, records / n) for n in first)
+    } == first
     assert len(list(records.glob("*.json"))) == len(list(records.glob("*.nc"))) == 6
     assert not list(records.glob(".*.tmp"))
     pd.testing.assert_frame_equal(table(out), table(tmp_path / "whole"), check_exact=True)
-    pd.testing.assert_frame_equal(pd.read_parquet(out / "results.parquet").drop(
-        columns="elapsed_s"), pd.read_parquet(tmp_path / "whole" / "results.parquet").drop(
-        columns="elapsed_s"))  # fmt: skip
+    pd.testing.assert_frame_equal(
+        pd.read_parquet(out / "results.parquet").drop(columns="elapsed_s"),
+        pd.read_parquet(tmp_path / "whole" / "results.parquet").drop(columns="elapsed_s"),
+    )

@@ -21,8 +21,19 @@ from bayesmuscle.model import MuscleState
 from bayesmuscle.simulate import save_multiscan, simulate_muscle
 
 SESSIONS = ("2024-05-01T09:30", "2024-05-08T09:30")
-ADD_KEYS = {"subject", "muscle", "side", "session", "session_id", "taps", "status",
-            "analysis_id", "reason", "posterior", "result"}  # fmt: skip
+ADD_KEYS = {
+    "subject",
+    "muscle",
+    "side",
+    "session",
+    "session_id",
+    "taps",
+    "status",
+    "analysis_id",
+    "reason",
+    "posterior",
+    "result",
+}
 SUMMARY_KEYS = {"mean", "sd", "hdi95"}
 
 
@@ -34,17 +45,35 @@ def _run(argv: list[str]) -> tuple[int, str]:
 
 
 def _scan(folder, pi_t: float, seed: int):
-    ms = simulate_muscle(MuscleState(0.16, pi_t, 15.0), k_relaxed=8, k_tensed=8, snr_db=35,
-                         rng=seed)  # fmt: skip
+    ms = simulate_muscle(
+        MuscleState(0.16, pi_t, 15.0), k_relaxed=8, k_tensed=8, snr_db=35, rng=seed
+    )
     paths = [str(p) for p in save_multiscan(ms, folder)]
     return paths[:8], paths[8:]
 
 
 def _add_argv(db, session, scan, *extra):
     rel, ten = scan
-    return ["db", "add", "--db", str(db), "--subject", "S01", "--muscle", "gastrocnemius",
-            "--side", "L", "--session", session, "--relaxed", *rel, "--tensed", *ten,
-            "--no-progress", *extra]  # fmt: skip
+    return [
+        "db",
+        "add",
+        "--db",
+        str(db),
+        "--subject",
+        "S01",
+        "--muscle",
+        "gastrocnemius",
+        "--side",
+        "L",
+        "--session",
+        session,
+        "--relaxed",
+        *rel,
+        "--tensed",
+        *ten,
+        "--no-progress",
+        *extra,
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -103,8 +132,7 @@ def test_add_json(cli_db):
 def test_adding_the_same_files_again_changes_nothing(cli_db, db_copy):
     _, _, scans = cli_db
     before = _dump(db_copy)
-    code, out = _run(_add_argv(db_copy, "2024-05-01 09:30:00", scans[0], "--seed", "1",
-                               "--json"))  # fmt: skip
+    code, out = _run(_add_argv(db_copy, "2024-05-01 09:30:00", scans[0], "--seed", "1", "--json"))
     res = json.loads(out)
     assert code == 0 and res["status"] == "already analysed" and res["analysis_id"] == 1
     assert res["taps"]["tensed"] == {"new": 0, "duplicate": 8, "total": 8}
@@ -114,8 +142,20 @@ def test_adding_the_same_files_again_changes_nothing(cli_db, db_copy):
 def test_relaxed_only_is_stored_not_analysed(db_copy, tmp_path, capsys):
     ms = simulate_muscle(MuscleState(0.2, 1.0, 12.0), k_relaxed=1, k_tensed=0, rng=3)
     (tap,) = save_multiscan(ms, tmp_path / "one")
-    argv = ["db", "add", "--db", str(db_copy), "--subject", "S02", "--muscle", "biceps",
-            "--session", "2024-06-01", "--relaxed", str(tap)]  # fmt: skip
+    argv = [
+        "db",
+        "add",
+        "--db",
+        str(db_copy),
+        "--subject",
+        "S02",
+        "--muscle",
+        "biceps",
+        "--session",
+        "2024-06-01",
+        "--relaxed",
+        str(tap),
+    ]
     code, out = _run([*argv, "--json"])
     res = json.loads(out)
     assert code == 0 and res["status"] == "not analysed" and res["analysis_id"] is None
@@ -164,8 +204,20 @@ def test_export_csv(cli_db, tmp_path, capsys):
 
 def test_compare_json_and_text(cli_db, capsys):
     db, added, _ = cli_db
-    argv = ["db", "compare", "--db", str(db), "--subject", "S01", "--muscle", "gastrocnemius",
-            "--from", "2024-05-01", "--to", "2024-05-08"]  # fmt: skip
+    argv = [
+        "db",
+        "compare",
+        "--db",
+        str(db),
+        "--subject",
+        "S01",
+        "--muscle",
+        "gastrocnemius",
+        "--from",
+        "2024-05-01",
+        "--to",
+        "2024-05-08",
+    ]
     assert main([*argv, "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert set(res) == {"subject", "muscle", "side", "model", "from", "to", "quantities"}
@@ -176,10 +228,24 @@ def test_compare_json_and_text(cli_db, capsys):
     }
     assert set(res["quantities"]) == {"Pi_T", "Pi_d"}
     c = res["quantities"]["Pi_T"]
-    assert set(c) == {"threshold", "p_change", "p_increase", "p_decrease", "mcse", "ratio",
-                      "from", "to", "n_draws", "fraction_nonpositive_from", "change",
-                      "true_from", "true_to", "calibration", "mdc95",
-                      "exceeds_mdc95"}  # fmt: skip
+    assert set(c) == {
+        "threshold",
+        "p_change",
+        "p_increase",
+        "p_decrease",
+        "mcse",
+        "ratio",
+        "from",
+        "to",
+        "n_draws",
+        "fraction_nonpositive_from",
+        "change",
+        "true_from",
+        "true_to",
+        "calibration",
+        "mdc95",
+        "exceeds_mdc95",
+    }
     assert set(c["ratio"]) == SUMMARY_KEYS and c["threshold"] == 0.1
     assert all(0 <= c[k] <= 1 for k in ("p_change", "p_increase", "p_decrease"))
     assert c["p_increase"] > 0.5 > c["p_decrease"]  # Pi_T 3.0 -> 3.6 is a 20 % rise
@@ -211,8 +277,7 @@ def test_bad_input_is_a_clear_error_and_stores_nothing(cli_db, db_copy, tmp_path
     before = _dump(db_copy)
     bad = tmp_path / "tensed_09.csv"
     bad.write_text("time,acc\n0,1\n")
-    err = _error(_add_argv(db_copy, "2024-06-01", (scans[1][0], [*scans[1][1], str(bad)])),
-                 capsys)  # fmt: skip
+    err = _error(_add_argv(db_copy, "2024-06-01", (scans[1][0], [*scans[1][1], str(bad)])), capsys)
     assert "tensed_09.csv" in err and "time_s,acceleration_m_s2" in err
     err = _error(_add_argv(db_copy, "June 1st", scans[1]), capsys)
     assert "not an ISO 8601 timestamp" in err
@@ -230,9 +295,11 @@ def test_bad_input_is_a_clear_error_and_stores_nothing(cli_db, db_copy, tmp_path
     err = _error(["db", "history", "--db", db, "--subject", "S1", "--muscle", "x"], capsys)
     assert "did you mean 'S01'" in err
     compare = ["db", "compare", "--db", db, "--subject", "S01", "--muscle", "gastrocnemius"]
-    assert "matches 2 sessions" in _error([*compare, "--from", "2024-05", "--to", "2024-05-08"],
-                                          capsys)  # fmt: skip
-    err = _error([*compare, "--from", "2024-05-01", "--to", "2024-05-08", "--threshold", "-1"],
-                 capsys)  # fmt: skip
+    assert "matches 2 sessions" in _error(
+        [*compare, "--from", "2024-05", "--to", "2024-05-08"], capsys
+    )
+    err = _error(
+        [*compare, "--from", "2024-05-01", "--to", "2024-05-08", "--threshold", "-1"], capsys
+    )
     assert "threshold" in err
     assert "not overwritten" in _error(["db", "init", str(bad)], capsys)

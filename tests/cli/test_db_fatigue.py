@@ -27,19 +27,37 @@ def protocol_db(tmp_path_factory):
     c = simulate_capacity(PROBE_TIMES_S, np.array(ACTIVATION), curves)
     t0 = datetime(2026, 3, 30, 9, 0)
     for i, (t, ci) in enumerate(zip(PROBE_TIMES_S, c, strict=True)):
-        scan = simulate_muscle(MuscleState(0.16, 3.0 * ci, 15.0), k_relaxed=4, k_tensed=4,
-                               snr_db=35, rng=200 + i)  # fmt: skip
+        scan = simulate_muscle(
+            MuscleState(0.16, 3.0 * ci, 15.0), k_relaxed=4, k_tensed=4, snr_db=35, rng=200 + i
+        )
         files = save_multiscan(scan, work / f"p{i}")
-        add_session(db, "S01", "biceps", (t0 + timedelta(seconds=float(t))).isoformat(),
-                    relaxed=[f for f in files if "relaxed" in f.name],
-                    tensed=[f for f in files if "tensed" in f.name], seed=i)  # fmt: skip
+        add_session(
+            db,
+            "S01",
+            "biceps",
+            (t0 + timedelta(seconds=float(t))).isoformat(),
+            relaxed=[f for f in files if "relaxed" in f.name],
+            tensed=[f for f in files if "tensed" in f.name],
+            seed=i,
+        )
     return db, c
 
 
 def test_fit_from_history(protocol_db, capsys):
     db, _ = protocol_db
-    args = ["db", "fatigue", "--db", str(db), "--subject", "S01", "--muscle", "biceps",
-            "--activation", *map(str, ACTIVATION), "--json"]  # fmt: skip
+    args = [
+        "db",
+        "fatigue",
+        "--db",
+        str(db),
+        "--subject",
+        "S01",
+        "--muscle",
+        "biceps",
+        "--activation",
+        *map(str, ACTIVATION),
+        "--json",
+    ]
     assert main(args) == 0
     out = json.loads(capsys.readouterr().out)
     lo, hi = out["Pi_T_max"]["hdi95"]
@@ -49,7 +67,18 @@ def test_fit_from_history(protocol_db, capsys):
 
 def test_activation_count_must_match(protocol_db, capsys):
     db, _ = protocol_db
-    args = ["db", "fatigue", "--db", str(db), "--subject", "S01", "--muscle", "biceps",
-            "--activation", "1", "0"]  # fmt: skip
+    args = [
+        "db",
+        "fatigue",
+        "--db",
+        str(db),
+        "--subject",
+        "S01",
+        "--muscle",
+        "biceps",
+        "--activation",
+        "1",
+        "0",
+    ]
     assert main(args) == 2
     assert "2 effort(s) given for 5 analysed sessions" in capsys.readouterr().err

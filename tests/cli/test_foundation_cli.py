@@ -39,8 +39,9 @@ def test_simulate_writes_readable_multiscan(tmp_path):
     out = tmp_path / "sim"
     assert main(["simulate", "--out", str(out), "--k", "3", "--seed", "4", "--pi-t", "2"]) == 0
     files = sorted(out.glob("*.csv"))
-    assert [f.name for f in files] == [f"{s}_0{i}.csv" for s in ("relaxed", "tensed")
-                                       for i in (1, 2, 3)]  # fmt: skip
+    assert [f.name for f in files] == [
+        f"{s}_0{i}.csv" for s in ("relaxed", "tensed") for i in (1, 2, 3)
+    ]
     truth = json.loads((out / "truth.json").read_text())
     assert truth["state"]["Pi_T"] == 2.0
     assert read_tap_csv(files[0]).n_samples == 1280
@@ -52,6 +53,10 @@ def test_simulate_rejects_impossible_state(tmp_path, capsys):
 
 
 def test_console_script_runs():
-    res = subprocess.run([sys.executable, "-m", "bayesmuscle.cli", "--version"],
-                         capture_output=True, text=True, check=False)  # fmt: skip
+    res = subprocess.run(
+        [sys.executable, "-m", "bayesmuscle.cli", "--version"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert res.returncode == 0 and "bayesmuscle" in res.stdout

@@ -15,8 +15,15 @@ TOP_KEYS = {"file", "device", "beta", "n", "f_hz", "diagnostics"}
 #: Keys added by the tap model family; today's keys stay.
 NEW_KEYS = {"tap_model", "qc", "residual_checks", "posterior_method", "extra", "models_tried"}
 QC_KEYS = {"flags", "reasons"}
-CHECK_KEYS = {"ljung_box_q", "ljung_box_p", "ljung_box_lags", "ppp", "max_abs_z", "snr_db",
-              "n_positive_peaks"}  # fmt: skip
+CHECK_KEYS = {
+    "ljung_box_q",
+    "ljung_box_p",
+    "ljung_box_lags",
+    "ppp",
+    "max_abs_z",
+    "snr_db",
+    "n_positive_peaks",
+}
 DEVICE_KEYS = {"F_hz", "D", "S_n_per_m", "R_ms", "C"}
 SUMMARY_KEYS = {"mean", "sd", "hdi95"}
 DIAGNOSTIC_KEYS = {"ess_bulk_min", "rhat_max", "converged"}
@@ -119,9 +126,11 @@ def test_spoiled_tap_is_flagged_in_the_json(tmp_path, capsys):
     from bayesmuscle.deviations import Spoil
 
     rec = simulate_tap(
-        ModeParameters.from_decrement(0.9, 18.0), snr_db=30.0, rng=3,
+        ModeParameters.from_decrement(0.9, 18.0),
+        snr_db=30.0,
+        rng=3,
         spoil=Spoil("spike_burst", time_s=0.08, amplitude_fraction=0.6),
-    )  # fmt: skip
+    )
     path = str(write_tap_csv(rec, tmp_path / "spiky.csv"))
     status, out, _ = _run_json(["taps", path, "--json"], capsys)
     assert status == 0

@@ -120,7 +120,7 @@ ENDURANCE_BAD = [
     ("relative_load,endurance_s\n0.5,0\n", "not positive", "line 2"),
     ("relative_load,endurance_s\n0.5,-30\n", "not positive", "line 2"),
     ("relative_load,endurance_s\n0.5,nan\n", "NaN or infinite", "line 2"),
-]  # fmt: skip
+]
 
 
 @pytest.mark.parametrize(("text", "match", "where"), ENDURANCE_BAD)
@@ -180,9 +180,11 @@ def test_simulate_protocol_noise_and_reproducibility():
     np.testing.assert_allclose(a.Pi_T_sd, 0.05 * truth)
     gen = np.random.default_rng(12)
     z = np.concatenate(
-        [(simulate_protocol(CURVES, 5.0, rng=gen).Pi_T_mean - truth) / (0.05 * truth)
-         for _ in range(N_REPS)]
-    )  # fmt: skip
+        [
+            (simulate_protocol(CURVES, 5.0, rng=gen).Pi_T_mean - truth) / (0.05 * truth)
+            for _ in range(N_REPS)
+        ]
+    )
     assert abs(z.mean()) < TOL_Z_MEAN
     assert abs(z.std() - 1.0) < TOL_Z_SD
 

@@ -80,17 +80,27 @@ def test_psis_tap_posterior_matches_a_long_emcee_run():
     assert res.method == "psis" and res.converged and res.tap_model.endswith("noise=ar1")
     post = res.idata.posterior
     fast = np.stack(
-        [np.log(np.asarray(post["beta"]).ravel()), np.log(np.asarray(post["f_hz"]).ravel()),
-         np.asarray(post["rho_noise"]).ravel()], 1
-    )  # fmt: skip
+        [
+            np.log(np.asarray(post["beta"]).ravel()),
+            np.log(np.asarray(post["f_hz"]).ravel()),
+            np.asarray(post["rho_noise"]).ravel(),
+        ],
+        1,
+    )
     data = TapData.from_recording(rec)
     fit = select_model(data).fit
     log_prob = log_posterior_function(fit.model, data, FamilyPrior())
     cfg = dataclasses.replace(QUIET, n_steps=200, max_steps=200, n_keep=6400)
     long = sample(
-        log_prob, fit.phi, names=fit.model.names, config=cfg, vectorize=True, rng=2,
-        init_scale=fit.sd, approximation=(fit.phi, fit.cov),
-    ).flat()  # fmt: skip
+        log_prob,
+        fit.phi,
+        names=fit.model.names,
+        config=cfg,
+        vectorize=True,
+        rng=2,
+        init_scale=fit.sd,
+        approximation=(fit.phi, fit.cov),
+    ).flat()
     sd = long.std(0)
     assert np.all(np.abs(fast.mean(0) - long.mean(0)) < MEAN_TOL_SD * sd)
     np.testing.assert_allclose(fast.std(0), sd, rtol=SD_RTOL)

@@ -31,8 +31,15 @@ def gauss_lp(x):
 
 @pytest.fixture(scope="module")
 def gauss_run():
-    return sample(gauss_lp, MEAN + 1.0, names=["a", "b"], init_scale=[1, 1], vectorize=True,
-                  config=FAST, rng=42)  # fmt: skip
+    return sample(
+        gauss_lp,
+        MEAN + 1.0,
+        names=["a", "b"],
+        init_scale=[1, 1],
+        vectorize=True,
+        config=FAST,
+        rng=42,
+    )
 
 
 def test_recovers_gaussian_moments(gauss_run):
@@ -49,25 +56,63 @@ def test_layout_and_determinism(gauss_run):
     n_chains = FAST.n_ensembles * gauss_run.n_walkers
     assert gauss_run.samples.shape[0] == n_chains
     assert gauss_run.samples.shape[1] >= 100
-    again = sample(gauss_lp, MEAN + 1.0, names=["a", "b"], init_scale=[1, 1], vectorize=True,
-                   config=FAST, rng=42)  # fmt: skip
+    again = sample(
+        gauss_lp,
+        MEAN + 1.0,
+        names=["a", "b"],
+        init_scale=[1, 1],
+        vectorize=True,
+        config=FAST,
+        rng=42,
+    )
     assert np.array_equal(again.samples, gauss_run.samples)
 
 
 def test_non_vectorised_equals_vectorised():
-    cfg = SamplerConfig(n_walkers=8, n_ensembles=2, n_warmup=20, n_steps=40, max_steps=40,
-                        min_ess=0, iat_factor=0, progress=False)  # fmt: skip
-    r1 = sample(gauss_lp, MEAN, names=["a", "b"], init_scale=[1, 1], vectorize=True,
-                config=cfg, rng=3, warn=False)  # fmt: skip
-    r2 = sample(lambda x: float(gauss_lp(x[None])[0]), MEAN, names=["a", "b"],
-                init_scale=[1, 1], config=cfg, rng=3, warn=False)  # fmt: skip
+    cfg = SamplerConfig(
+        n_walkers=8,
+        n_ensembles=2,
+        n_warmup=20,
+        n_steps=40,
+        max_steps=40,
+        min_ess=0,
+        iat_factor=0,
+        progress=False,
+    )
+    r1 = sample(
+        gauss_lp,
+        MEAN,
+        names=["a", "b"],
+        init_scale=[1, 1],
+        vectorize=True,
+        config=cfg,
+        rng=3,
+        warn=False,
+    )
+    r2 = sample(
+        lambda x: float(gauss_lp(x[None])[0]),
+        MEAN,
+        names=["a", "b"],
+        init_scale=[1, 1],
+        config=cfg,
+        rng=3,
+        warn=False,
+    )
     assert np.allclose(r1.samples, r2.samples)
 
 
 def test_global_rng_untouched():
     before = np.random.get_state()[1].copy()
-    cfg = SamplerConfig(n_walkers=8, n_ensembles=2, n_warmup=10, n_steps=20, max_steps=20,
-                        min_ess=0, iat_factor=0, progress=False)  # fmt: skip
+    cfg = SamplerConfig(
+        n_walkers=8,
+        n_ensembles=2,
+        n_warmup=10,
+        n_steps=20,
+        max_steps=20,
+        min_ess=0,
+        iat_factor=0,
+        progress=False,
+    )
     sample(gauss_lp, MEAN, names=["a", "b"], vectorize=True, config=cfg, rng=1, warn=False)
     assert np.array_equal(np.random.get_state()[1], before)
 
@@ -83,8 +128,9 @@ def test_rhat_across_ensembles_detects_stuck_ensembles():
     def init(gen, n):
         return next(starts) + 0.1 * gen.standard_normal((n, 1))
 
-    cfg = SamplerConfig(n_walkers=8, n_ensembles=4, n_warmup=50, n_steps=200, max_steps=200,
-                        progress=False)  # fmt: skip
+    cfg = SamplerConfig(
+        n_walkers=8, n_ensembles=4, n_warmup=50, n_steps=200, max_steps=200, progress=False
+    )
     with pytest.warns(ConvergenceWarning, match="R-hat"):
         res = sample(bimodal_lp, init, names=["x"], vectorize=True, config=cfg, rng=0)
     assert not res.diagnostics.converged
@@ -92,8 +138,9 @@ def test_rhat_across_ensembles_detects_stuck_ensembles():
 
 
 def test_short_run_is_flagged_not_silent():
-    cfg = SamplerConfig(n_walkers=8, n_ensembles=2, n_warmup=0, n_steps=10, max_steps=10,
-                        progress=False)  # fmt: skip
+    cfg = SamplerConfig(
+        n_walkers=8, n_ensembles=2, n_warmup=0, n_steps=10, max_steps=10, progress=False
+    )
     with pytest.warns(ConvergenceWarning):
         res = sample(gauss_lp, MEAN, names=["a", "b"], vectorize=True, config=cfg, rng=0)
     assert not res.diagnostics.converged
@@ -102,8 +149,14 @@ def test_short_run_is_flagged_not_silent():
 
 def test_bad_start_is_a_clear_error():
     with pytest.raises(ValueError, match="finite log-probability"):
-        sample(lambda x: np.full(x.shape[0], -np.inf), [0.0], names=["x"], vectorize=True,
-               config=FAST, rng=0)  # fmt: skip
+        sample(
+            lambda x: np.full(x.shape[0], -np.inf),
+            [0.0],
+            names=["x"],
+            vectorize=True,
+            config=FAST,
+            rng=0,
+        )
 
 
 def test_inference_data_round_trip(gauss_run, tmp_path):

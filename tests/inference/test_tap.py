@@ -64,16 +64,24 @@ def result():
 
 
 def _dense_log_marginal(alpha, omega, t, y):
-    g = np.stack([np.exp(-alpha * t) * np.cos(omega * t), np.exp(-alpha * t) * np.sin(omega * t),
-                  np.ones_like(t)], axis=1)  # fmt: skip
+    g = np.stack(
+        [
+            np.exp(-alpha * t) * np.cos(omega * t),
+            np.exp(-alpha * t) * np.sin(omega * t),
+            np.ones_like(t),
+        ],
+        axis=1,
+    )
     m = g.T @ g
     h = g.T @ y
     rss = y @ y - h @ np.linalg.solve(m, h)
     dof = y.size - 3
     return (
-        gammaln(dof / 2) - math.log(2) - dof / 2 * math.log(math.pi * rss)
+        gammaln(dof / 2)
+        - math.log(2)
+        - dof / 2 * math.log(math.pi * rss)
         - 0.5 * np.linalg.slogdet(m)[1]
-    )  # fmt: skip
+    )
 
 
 def test_log_marginal_matches_dense_normal_equations():
@@ -83,8 +91,10 @@ def test_log_marginal_matches_dense_normal_equations():
     alpha = gen.uniform(1.0, 60.0, 7)
     omega = 2 * np.pi * gen.uniform(6.0, 60.0, 7)
     got = tap_log_marginal(alpha, omega, data)
-    want = [_dense_log_marginal(a, w, data.time_s, data.acceleration_m_s2)
-            for a, w in zip(alpha, omega, strict=True)]  # fmt: skip
+    want = [
+        _dense_log_marginal(a, w, data.time_s, data.acceleration_m_s2)
+        for a, w in zip(alpha, omega, strict=True)
+    ]
     np.testing.assert_allclose(got, want, rtol=RTOL_DENSE)
     # broadcasting over parameter arrays keeps shapes
     assert tap_log_marginal(alpha.reshape(7, 1), omega[:3], data).shape == (7, 3)
@@ -95,8 +105,9 @@ def test_conditional_and_mean_signal_match_least_squares():
     data = TapData.from_recording(rec)
     a, w = rec.truth.alpha_per_s, 2 * np.pi * rec.truth.f_hz
     t, y = data.time_s, data.acceleration_m_s2
-    g = np.stack([np.exp(-a * t) * np.cos(w * t), np.exp(-a * t) * np.sin(w * t),
-                  np.ones_like(t)], axis=1)  # fmt: skip
+    g = np.stack(
+        [np.exp(-a * t) * np.cos(w * t), np.exp(-a * t) * np.sin(w * t), np.ones_like(t)], axis=1
+    )
     coef, *_ = np.linalg.lstsq(g, y, rcond=None)
     cond = tap_conditional(a, w, data)
     np.testing.assert_allclose(cond.coef, coef, rtol=1e-9)
@@ -110,8 +121,14 @@ def test_conditional_and_mean_signal_match_least_squares():
 def _brute_log_marginal(alpha, omega, data):
     """ln of the integral over b (3-D grid) and sigma (log grid) of N(y|Gb, s^2) / s."""
     t, y = data.time_s, data.acceleration_m_s2
-    g = np.stack([np.exp(-alpha * t) * np.cos(omega * t), np.exp(-alpha * t) * np.sin(omega * t),
-                  np.ones_like(t)], axis=1)  # fmt: skip
+    g = np.stack(
+        [
+            np.exp(-alpha * t) * np.cos(omega * t),
+            np.exp(-alpha * t) * np.sin(omega * t),
+            np.ones_like(t),
+        ],
+        axis=1,
+    )
     # grid in whitened coordinates b = b_hat + sigma L u, L L^T = (G^T G)^{-1} (a change
     # of variables with Jacobian sigma^3 |L|), u on [-7, 7]^3
     b_hat, *_ = np.linalg.lstsq(g, y, rcond=None)
@@ -148,8 +165,9 @@ def test_log_marginal_matches_brute_force_integration(alpha, f_hz):
     y += gen.normal(0.0, 0.1, n)
     data = TapData.from_arrays(y, 8 * dt)
     got = float(tap_log_marginal(alpha, 2 * np.pi * f_hz, data))
-    assert got == pytest.approx(_brute_log_marginal(alpha, 2 * np.pi * f_hz, data),
-                                abs=ATOL_LOG_BRUTE)  # fmt: skip
+    assert got == pytest.approx(
+        _brute_log_marginal(alpha, 2 * np.pi * f_hz, data), abs=ATOL_LOG_BRUTE
+    )
 
 
 def test_log_marginal_at_zero_decay_matches_dense():
@@ -200,8 +218,10 @@ def test_posterior_recovers_simulated_tap(beta, f_hz, snr_db, offset, seed):
     res = analyze_tap(rec, config=QUIET, pointwise=False, rng=seed)
     crb = crb_for_recording(rec)
     assert res.converged
-    for summ, truth, bound in ((res.beta, rec.truth.beta, crb.sd_beta),
-                               (res.f_hz, rec.truth.f_hz, crb.sd_f_hz)):  # fmt: skip
+    for summ, truth, bound in (
+        (res.beta, rec.truth.beta, crb.sd_beta),
+        (res.f_hz, rec.truth.f_hz, crb.sd_f_hz),
+    ):
         assert abs(summ.mean - truth) < Z_MAX * summ.sd
         assert SD_OVER_CRB[0] < summ.sd / bound < SD_OVER_CRB[1]
         assert summ.hdi_low < summ.mean < summ.hdi_high
@@ -233,8 +253,14 @@ def test_derived_quantities_per_draw(result):
 
 def test_inference_data_groups_and_loo(result):
     idata = result.idata
-    for group in ("posterior", "sample_stats", "log_likelihood", "observed_data",
-                  "constant_data", "posterior_predictive"):  # fmt: skip
+    for group in (
+        "posterior",
+        "sample_stats",
+        "log_likelihood",
+        "observed_data",
+        "constant_data",
+        "posterior_predictive",
+    ):
         assert group in idata.groups()
     n_window = _tap(seed=3).n_samples - _tap(seed=3).free_start_index
     assert idata.log_likelihood["acceleration_m_s2"].shape[-1] == n_window
@@ -276,8 +302,9 @@ def test_same_seed_same_draws():
 
 
 def test_tiny_run_is_flagged_not_converged():
-    tiny = dataclasses.replace(QUIET, n_walkers=4, n_ensembles=2, n_warmup=0, n_steps=10,
-                               max_steps=10)  # fmt: skip
+    tiny = dataclasses.replace(
+        QUIET, n_walkers=4, n_ensembles=2, n_warmup=0, n_steps=10, max_steps=10
+    )
     with pytest.warns(ConvergenceWarning, match="did not converge"):
         res = analyze_tap(_tap(seed=4), config=tiny, pointwise=False, rng=1, method="emcee")
     assert not res.converged
@@ -298,8 +325,7 @@ def test_device_failure_falls_back_to_grid():
 
 def test_custom_prior_is_used():
     prior = TapPrior(beta=(0.8, 1.2), f_hz=(14.0, 16.0), shape="uniform")
-    res = analyze_tap(_tap(seed=6, snr_db=0.0), prior=prior, config=QUIET, pointwise=False,
-                      rng=3)  # fmt: skip
+    res = analyze_tap(_tap(seed=6, snr_db=0.0), prior=prior, config=QUIET, pointwise=False, rng=3)
     post = res.idata.posterior
     assert float(post["beta"].min()) >= 0.8 and float(post["beta"].max()) <= 1.2
     assert float(post["f_hz"].min()) >= 14.0 and float(post["f_hz"].max()) <= 16.0
@@ -320,8 +346,9 @@ def test_laplace_matches_posterior():
     lap = tap_laplace(rec)
     res = analyze_tap(rec, config=QUIET, pointwise=False, rng=4)
     post = res.idata.posterior
-    theta = np.stack([np.log(np.asarray(post["beta"]).ravel()),
-                      np.log(np.asarray(post["f_hz"]).ravel())])  # fmt: skip
+    theta = np.stack(
+        [np.log(np.asarray(post["beta"]).ravel()), np.log(np.asarray(post["f_hz"]).ravel())]
+    )
     sd = np.sqrt(np.diag(lap.cov))
     assert np.all(np.abs(theta.mean(axis=1) - lap.theta) < 0.2 * sd)
     np.testing.assert_allclose(theta.std(axis=1), sd, rtol=0.1)
@@ -341,8 +368,16 @@ def test_independence_moves_sample_a_known_gaussian():
         return -0.5 * np.einsum("ki,ij,kj->k", d, prec, d)
 
     cfg = dataclasses.replace(QUIET, n_steps=400, max_steps=400, n_keep=100_000)
-    res = sample(log_prob, mean, names=("a", "b"), config=cfg, vectorize=True, rng=0,
-                 init_scale=[1.0, 1.0], approximation=(mean + 0.3, 0.7 * cov))  # fmt: skip
+    res = sample(
+        log_prob,
+        mean,
+        names=("a", "b"),
+        config=cfg,
+        vectorize=True,
+        rng=0,
+        init_scale=[1.0, 1.0],
+        approximation=(mean + 0.3, 0.7 * cov),
+    )
     draws = res.flat()
     n_eff = res.diagnostics.ess_bulk_min
     assert res.diagnostics.converged

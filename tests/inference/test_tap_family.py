@@ -89,10 +89,14 @@ def _dense_log_marginal(model, phi, data, t, g):
     s0, r = yc @ yc, yc @ (xc @ coef)
     s = s0 - g / (1 + g) * r
     return (
-        gammaln((n - 1) / 2) - math.log(2) - (n - 1) / 2 * math.log(math.pi)
-        + 0.5 * math.log(1 - rho * rho) - 0.5 * math.log(ut @ ut)
-        - xt.shape[1] / 2 * math.log1p(g) - (n - 1) / 2 * math.log(s)
-    )  # fmt: skip
+        gammaln((n - 1) / 2)
+        - math.log(2)
+        - (n - 1) / 2 * math.log(math.pi)
+        + 0.5 * math.log(1 - rho * rho)
+        - 0.5 * math.log(ut @ ut)
+        - xt.shape[1] / 2 * math.log1p(g)
+        - (n - 1) / 2 * math.log(s)
+    )
 
 
 @pytest.mark.parametrize("model", MODELS, ids=lambda m: m.descriptor)
@@ -268,9 +272,14 @@ def test_model_descriptor_round_trip_and_names():
         assert len(FamilyPrior().bounds(m, 1 / 3200).T) == m.dim
     m = TapModel("own", True, True, "ar1")
     assert m.names == (
-        "ln_beta", "ln_f_hz", "ln_f3_ratio", "ln_alpha3_ratio", "ln_relaxation_rate_per_s",
-        "ln_creep_rate_per_s", "rho",
-    )  # fmt: skip
+        "ln_beta",
+        "ln_f_hz",
+        "ln_f3_ratio",
+        "ln_alpha3_ratio",
+        "ln_relaxation_rate_per_s",
+        "ln_creep_rate_per_s",
+        "rho",
+    )
     assert m.n_linear == 6
     assert m.descriptor == "modes=1+3,decay3=own,relaxation=yes,creep=yes,noise=ar1"
     with pytest.raises(ValueError, match="mode3"):

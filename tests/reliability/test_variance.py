@@ -157,12 +157,10 @@ def test_intervals_cover_the_truth(misspecified):
             a, e = rng.normal(0, sd_s, n), rng.normal(0, sd_e, (n, k))
         b = rng.normal(0, 0.3, k)
         y = (a[:, None] + b[None, :] + e).ravel()
-        vc = variance_components(y, np.repeat(np.arange(n), k), np.tile(np.arange(k), n),
-                                 rng=rep)  # fmt: skip
+        vc = variance_components(y, np.repeat(np.arange(n), k), np.tile(np.arange(k), n), rng=rep)
         s = vc.summaries()
         theta_o = np.var(b, ddof=1)
-        truth = (sd_s**2 / (sd_s**2 + sd_e**2), sd_e,
-                 sd_s**2 / (sd_s**2 + theta_o + sd_e**2))  # fmt: skip
+        truth = (sd_s**2 / (sd_s**2 + sd_e**2), sd_e, sd_s**2 / (sd_s**2 + theta_o + sd_e**2))
         for i, (name, t) in enumerate(zip(("icc_3_1", "sem", "icc"), truth, strict=True)):
             hits[i] += s[name].hdi_low <= t <= s[name].hdi_high
     assert (hits >= COVERAGE_MIN).all(), hits

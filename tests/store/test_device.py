@@ -60,8 +60,14 @@ def _run(argv: list[str]) -> tuple[int, str]:
 @pytest.fixture(scope="module")
 def analysis():
     """S04 of the export, paired by Pattern (Prone -> Sit.), seed 1."""
-    return analyze_export(EXPORT, pair_by="pattern", reference="Prone", loaded="Sit.",
-                          select=lambda d: d[d.subject == SUBJECT], rng=1)  # fmt: skip
+    return analyze_export(
+        EXPORT,
+        pair_by="pattern",
+        reference="Prone",
+        loaded="Sit.",
+        select=lambda d: d[d.subject == SUBJECT],
+        rng=1,
+    )
 
 
 def _first(analysis, n: int = 1):
@@ -89,7 +95,7 @@ def _redated(analysis, day: str):
         multiscans={key(k): v for k, v in analysis.multiscans.items()},
         pair_keys=tuple((key(r), key(t)) for r, t in analysis.pair_keys),
         source={},
-    )  # fmt: skip
+    )
 
 
 def _pair_result(analysis, i: int = 0):
@@ -121,8 +127,7 @@ def new_db(tmp_path):
 
 
 def _taps(folder):
-    ms = simulate_muscle(MuscleState(0.16, 3.0, 15.0), k_relaxed=3, k_tensed=3, snr_db=35,
-                         rng=5)  # fmt: skip
+    ms = simulate_muscle(MuscleState(0.16, 3.0, 15.0), k_relaxed=3, k_tensed=3, snr_db=35, rng=5)
     paths = [str(p) for p in save_multiscan(ms, folder)]
     return paths[:3], paths[3:]
 
@@ -141,9 +146,17 @@ def test_v2_store_migrates_to_v4_with_backup(tmp_path, monkeypatch, analysis):
         no_device = tuple(t for t in store._TABLES if not t.startswith("device_"))
         m.setattr(store.connection, "_TABLES", no_device)
         assert store.init_store(path).schema_version == 2
-        added = store.add_session(path, SUBJECT, "gastrocnemius", "2026-03-01", side="L",
-                                  relaxed=rel, tensed=ten, notes="v2 notes",
-                                  analyze=lambda r, t, **kw: _pair_result(analysis))  # fmt: skip
+        added = store.add_session(
+            path,
+            SUBJECT,
+            "gastrocnemius",
+            "2026-03-01",
+            side="L",
+            relaxed=rel,
+            tensed=ten,
+            notes="v2 notes",
+            analyze=lambda r, t, **kw: _pair_result(analysis),
+        )
     assert added.status == "analysed"
     with sqlite3.connect(path) as conn:
         assert conn.execute("PRAGMA user_version").fetchone()[0] == 2
@@ -168,8 +181,16 @@ def test_v2_store_migrates_to_v4_with_backup(tmp_path, monkeypatch, analysis):
     res = store.store_export(path, _first(analysis), source=EXPORT, seed=1)
     assert res.added == 1 and store.check_store(path).ok
     assert res.conditions_added == len(analysis.conditions) == 8
-    again = store.add_session(path, SUBJECT, "gastrocnemius", "2026-03-01", side="L",
-                              relaxed=rel, tensed=ten, analyze=None)  # fmt: skip
+    again = store.add_session(
+        path,
+        SUBJECT,
+        "gastrocnemius",
+        "2026-03-01",
+        side="L",
+        relaxed=rel,
+        tensed=ten,
+        analyze=None,
+    )
     assert again.status == "already analysed"
 
 
@@ -186,9 +207,14 @@ def test_a_new_store_goes_through_every_migration(tmp_path, monkeypatch):
     assert calls == [1, 2, 3] and info.created and info.schema_version == 4
     assert not list(tmp_path.glob("*.bak"))  # a new store is not backed up
     names = set(_schema(tmp_path / "new.sqlite"))
-    assert {"device_analyses", "device_analyses_identity", "device_analyses_by_session",
-            "device_conditions", "device_conditions_identity",
-            "device_conditions_by_session"} <= names  # fmt: skip
+    assert {
+        "device_analyses",
+        "device_analyses_identity",
+        "device_analyses_by_session",
+        "device_conditions",
+        "device_conditions_identity",
+        "device_conditions_by_session",
+    } <= names
 
 
 def test_a_v4_store_is_refused_by_v3_code(new_db, monkeypatch):
@@ -207,8 +233,10 @@ def test_a_v4_store_is_refused_by_v3_code(new_db, monkeypatch):
 def test_export_muscle_name():
     name = store.export_muscle_name
     assert name("Lumbar Fascia", "Central", "F. TLB Prone L2-3", "F. TLB Sit. L2-3") == L23
-    assert name("Lumbar Fascia", "Central", "F. TLB Prone L4-5 (3)",
-                "F. TLB Sit. L4-5 (3)") == "Lumbar Fascia Central F. TLB L4-5 (3)"  # fmt: skip
+    assert (
+        name("Lumbar Fascia", "Central", "F. TLB Prone L4-5 (3)", "F. TLB Sit. L4-5 (3)")
+        == "Lumbar Fascia Central F. TLB L4-5 (3)"
+    )
     # pairing by State: the same Pattern, kept whole; whitespace collapsed
     assert name(" pied ", "", "plantar  (3)", "plantar  (3)") == "pied plantar (3)"
     assert name("Abd Dig Min", "Central", "Prone", "Sit.") == "Abd Dig Min Central"
@@ -224,8 +252,12 @@ def test_store_export_stores_every_pair(stored, analysis):
     db, res = stored
     assert (res.added, res.already_stored, res.pairs, res.unpaired) == (4, 0, 4, 0)
     assert res.export_sha256 == hashlib.sha256(EXPORT.read_bytes()).hexdigest()
-    assert [(r.muscle, r.side) for r in res.rows] == [(L23, "L"), (L45, "L"), (L23, "R"),
-                                                      (L45, "R")]  # fmt: skip
+    assert [(r.muscle, r.side) for r in res.rows] == [
+        (L23, "L"),
+        (L45, "L"),
+        (L23, "R"),
+        (L45, "R"),
+    ]
     # the session is the reference condition's measurement date
     df = read_device_export(EXPORT)
     ref = df[(df.subject == SUBJECT) & (df.pattern == "F. TLB Prone L2-3")]
@@ -234,17 +266,24 @@ def test_store_export_stores_every_pair(stored, analysis):
     assert res.rows[0].reference == "Relaxed / F. TLB Prone L2-3"
     assert res.rows[0].loaded == "Relaxed / F. TLB Sit. L2-3"
     info = store.store_info(db)
-    assert info.counts == {"subjects": 1, "muscles": 12, "sessions": 1, "measurements": 0,
-                           "analyses": 0, "device_analyses": 4,
-                           "device_conditions": 8}  # fmt: skip
+    assert info.counts == {
+        "subjects": 1,
+        "muscles": 12,
+        "sessions": 1,
+        "measurements": 0,
+        "analyses": 0,
+        "device_analyses": 4,
+        "device_conditions": 8,
+    }
     # every condition, under its own site: the device's quantities
     assert (res.conditions_added, res.conditions_already_stored) == (8, 0)
     c = analysis.conditions.iloc[0]
     first = res.condition_rows[0]
     assert first.muscle == f"Lumbar Fascia Central {c.pattern}" and first.session == SESSION
     with sqlite3.connect(db) as conn:
-        (summ,) = conn.execute("SELECT summaries FROM device_conditions WHERE id = ?",
-                               (first.condition_id,)).fetchone()  # fmt: skip
+        (summ,) = conn.execute(
+            "SELECT summaries FROM device_conditions WHERE id = ?", (first.condition_id,)
+        ).fetchone()
     values = store.conditions.condition_values(summ)
     for q in ("F_hz", "S_n_per_m", "D", "R_ms", "C"):
         key = next(k for k in analysis.device if k[:6] == tuple(c[:6]))
@@ -262,8 +301,10 @@ def test_store_export_stores_every_pair(stored, analysis):
         assert json.loads(row["summaries"]) == json.loads(json.dumps(result.to_dict()))
         assert (row["model"], row["seed"], row["converged"]) == ("joint", 1, int(p.converged))
         assert (row["export_path"], row["export_sha256"]) == (str(EXPORT), res.export_sha256)
-        assert (row["reference_pattern"], row["loaded_pattern"]) == (p.reference_pattern,
-                                                                     p.loaded_pattern)  # fmt: skip
+        assert (row["reference_pattern"], row["loaded_pattern"]) == (
+            p.reference_pattern,
+            p.loaded_pattern,
+        )
         assert (row["n_taps_reference"], row["n_taps_loaded"]) == (10, 10)
         assert row["pi_t_device"] == p.Pi_T_device
         assert pair.posterior_path == db.parent / row["posterior_path"]
@@ -290,16 +331,19 @@ def test_the_same_export_is_not_stored_twice(stored, db_copy, analysis, tmp_path
     # another seed (or an unseeded run) is another analysis; unseeded runs are one value
     assert store.store_export(db_copy, _first(analysis), source=EXPORT, seed=2).added == 1
     assert store.store_export(db_copy, _first(analysis), source=EXPORT, seed=None).added == 1
-    assert store.store_export(db_copy, _first(analysis), source=EXPORT,
-                              seed=None).already_stored == 1  # fmt: skip
+    assert (
+        store.store_export(db_copy, _first(analysis), source=EXPORT, seed=None).already_stored == 1
+    )
     assert store.store_info(db_copy).counts["device_analyses"] == 6
     with sqlite3.connect(db_copy) as conn, pytest.raises(sqlite3.IntegrityError):
-        conn.execute("INSERT INTO device_analyses SELECT NULL, subject_id, muscle_id, "
-                     "session_id, export_sha256, export_path, object, location, "
-                     "reference_state, reference_pattern, loaded_state, loaded_pattern, "
-                     "n_taps_reference, n_taps_loaded, model, seed, package_version, created, "
-                     "summaries, converged, pi_t_device, 'x.nc', measurement_id, operator, "
-                     "device_summaries FROM device_analyses WHERE seed IS NULL")  # fmt: skip
+        conn.execute(
+            "INSERT INTO device_analyses SELECT NULL, subject_id, muscle_id, "
+            "session_id, export_sha256, export_path, object, location, "
+            "reference_state, reference_pattern, loaded_state, loaded_pattern, "
+            "n_taps_reference, n_taps_loaded, model, seed, package_version, created, "
+            "summaries, converged, pi_t_device, 'x.nc', measurement_id, operator, "
+            "device_summaries FROM device_analyses WHERE seed IS NULL"
+        )
     assert store.store_info(db_copy).counts["device_conditions"] == 8  # not again
 
 
@@ -347,8 +391,11 @@ def test_a_failure_leaves_the_store_unchanged(db_copy, new_db, analysis, monkeyp
     with pytest.raises(InputError, match="not the file the analysis read"):
         store.store_export(db_copy, analysis, source=edited, seed=1)
     # an analysis of a table made by hand: the file's conditions are checked
-    with pytest.raises(InputError, match=r"S04 .*F\. TLB .*the file has 9 taps of it, the "
-                       "analysis 10"):  # fmt: skip
+    with pytest.raises(
+        InputError,
+        match=r"S04 .*F\. TLB .*the file has 9 taps of it, the "
+        "analysis 10",
+    ):
         store.store_export(db_copy, analysis._replace(source={}), source=edited, seed=1)
     with pytest.raises(InputError, match="not a non-negative integer"):
         store.store_export(db_copy, analysis, source=EXPORT, seed=-1)
@@ -380,20 +427,31 @@ def test_history_export_and_compare_include_device_rows(db_copy, analysis, tmp_p
     db = db_copy
     # a tap session of the same muscle, a week later
     rel, ten = _taps(tmp_path / "taps")
-    tap = store.add_session(db, SUBJECT, L23, "2026-03-26", side="L", relaxed=rel, tensed=ten,
-                            analyze=lambda r, t, **kw: _pair_result(analysis, 1))  # fmt: skip
+    tap = store.add_session(
+        db,
+        SUBJECT,
+        L23,
+        "2026-03-26",
+        side="L",
+        relaxed=rel,
+        tensed=ten,
+        analyze=lambda r, t, **kw: _pair_result(analysis, 1),
+    )
     hist = store.history(db, SUBJECT, L23, side="L")
     later_session = "2026-03-26T00:00:00"
-    assert [(r.session, r.source) for r in hist.rows] == [(SESSION, DEVICE),
-                                                          (later_session, "taps")]  # fmt: skip
+    assert [(r.session, r.source) for r in hist.rows] == [
+        (SESSION, DEVICE),
+        (later_session, "taps"),
+    ]
     dev = hist.rows[0]
     p = analysis.pairs.iloc[0]
     assert dev.Pi_T.mean == p.Pi_T_mean and dev.Pi_d.hdi_high == p.Pi_d_hdi95_high
     assert (dev.analysis_id, dev.model, dev.seed, dev.converged) == (1, "joint", 1, True)
     assert dev.n_taps == {"relaxed": 10, "tensed": 10, "probe": 0}
     assert dev.to_dict()["reference"] == "Relaxed / F. TLB Prone L2-3"
-    assert [r.source for r in store.history(db, SUBJECT, L23, side="L",
-                                            source=DEVICE).rows] == [DEVICE]  # fmt: skip
+    assert [r.source for r in store.history(db, SUBJECT, L23, side="L", source=DEVICE).rows] == [
+        DEVICE
+    ]
     assert store.history(db, SUBJECT, L23, side="L", model="shared").rows[0].Pi_T is None
     with pytest.raises(InputError, match="not a source"):
         store.history(db, SUBJECT, L23, side="L", source="myoton")
@@ -404,8 +462,12 @@ def test_history_export_and_compare_include_device_rows(db_copy, analysis, tmp_p
         rows = list(csv.DictReader(fh))
     assert out.n_rows == len(rows) == 5 and tuple(rows[0]) == store.EXPORT_COLUMNS
     assert [(r["muscle"], r["side"], r["source"]) for r in rows] == [
-        (L23, "L", DEVICE), (L23, "L", "taps"), (L23, "R", DEVICE), (L45, "L", DEVICE),
-        (L45, "R", DEVICE)]  # fmt: skip
+        (L23, "L", DEVICE),
+        (L23, "L", "taps"),
+        (L23, "R", DEVICE),
+        (L45, "L", DEVICE),
+        (L45, "R", DEVICE),
+    ]
     first = rows[0]
     assert float(first["Pi_T_mean"]) == p.Pi_T_mean
     assert float(first["Pi_T_device"]) == p.Pi_T_device
@@ -422,14 +484,24 @@ def test_history_export_and_compare_include_device_rows(db_copy, analysis, tmp_p
     # the tap analysis is preferred in a session with both; source= chooses
     with pytest.raises(InputError, match="has no analysis of model joint"):
         store.compare_sessions(db, SUBJECT, L23, "2026-03-26", "2026-03-19", side="L")
-    cmp_ = store.compare_sessions(db, SUBJECT, L23, "2026-03-19", "2026-03-26", side="L",
-                                  source=DEVICE, quantities=["Pi_T"])  # fmt: skip
+    cmp_ = store.compare_sessions(
+        db, SUBJECT, L23, "2026-03-19", "2026-03-26", side="L", source=DEVICE, quantities=["Pi_T"]
+    )
     ids = (cmp_.from_analysis, cmp_.to_analysis)
     assert cmp_.source == DEVICE and ids == (1, res.rows[0].analysis_id)
     c = cmp_.changes["Pi_T"]
     a = store.load_draws(db, 1, "Pi_T", source=DEVICE)
-    raw = store.compare_sessions(db, SUBJECT, L23, "2026-03-19", "2026-03-26", side="L",
-                                 source=DEVICE, quantities=["Pi_T"], calibrate=False)  # fmt: skip
+    raw = store.compare_sessions(
+        db,
+        SUBJECT,
+        L23,
+        "2026-03-19",
+        "2026-03-26",
+        side="L",
+        source=DEVICE,
+        quantities=["Pi_T"],
+        calibrate=False,
+    )
     assert raw.changes["Pi_T"].p_change == store.change_probability(a, a, 0.1).p_change
     # calibrated: one subject, two sessions: too few to estimate, the published prior
     assert c.calibration["source"] == "prior" and "Sci. Rep." in c.calibration["detail"]
@@ -442,13 +514,22 @@ def test_history_export_and_compare_include_device_rows(db_copy, analysis, tmp_p
     assert d["source"] == DEVICE and d["loaded"] == "Relaxed / F. TLB Sit. L2-3"
     # the device's F of the reference condition's own site: the same taps a week later
     prone = "Lumbar Fascia Central F. TLB Prone L2-3"
-    f = store.compare_sessions(db, SUBJECT, prone, "2026-03-19", "2026-03-26", side="L",
-                               quantities=["F_hz"], threshold=0.0)  # fmt: skip
+    f = store.compare_sessions(
+        db,
+        SUBJECT,
+        prone,
+        "2026-03-19",
+        "2026-03-26",
+        side="L",
+        quantities=["F_hz"],
+        threshold=0.0,
+    )
     assert f.kind == "condition" and f.changes["F_hz"].change.mean == pytest.approx(0, abs=0.05)
     assert f.changes["F_hz"].calibration["source"] == "prior"  # one subject only
     with pytest.raises(InputError, match=r"no device condition of .*F\. TLB L2-3.*Prone"):
-        store.compare_sessions(db, SUBJECT, L23, "2026-03-19", "2026-03-26", side="L",
-                               quantities=["F_hz"])  # fmt: skip
+        store.compare_sessions(
+            db, SUBJECT, L23, "2026-03-19", "2026-03-26", side="L", quantities=["F_hz"]
+        )
 
 
 # ---------------------------------------------------------------------------
@@ -458,8 +539,22 @@ def test_history_export_and_compare_include_device_rows(db_copy, analysis, tmp_p
 
 def test_myoton_db_end_to_end(tmp_path, analysis, capsys):
     db = tmp_path / "cli" / "cohort.sqlite"
-    argv = ["myoton", str(EXPORT), "--pair-by", "pattern", "--reference", "Prone", "--loaded",
-            "Sit.", "--subject", SUBJECT, "--seed", "1", "--db", str(db)]  # fmt: skip
+    argv = [
+        "myoton",
+        str(EXPORT),
+        "--pair-by",
+        "pattern",
+        "--reference",
+        "Prone",
+        "--loaded",
+        "Sit.",
+        "--subject",
+        SUBJECT,
+        "--seed",
+        "1",
+        "--db",
+        str(db),
+    ]
     assert main(argv) == 2  # no store yet: refused before the analysis
     err = capsys.readouterr().err
     assert "no such store" in err and "db init" in err and not db.exists()
@@ -468,8 +563,18 @@ def test_myoton_db_end_to_end(tmp_path, analysis, capsys):
     assert code == 0 and "4 pair analysis(es) added, 0 already stored" in out
     assert L23 in out and SESSION in out
 
-    history = ["db", "history", "--db", str(db), "--subject", SUBJECT, "--muscle", L23,
-               "--side", "L"]  # fmt: skip
+    history = [
+        "db",
+        "history",
+        "--db",
+        str(db),
+        "--subject",
+        SUBJECT,
+        "--muscle",
+        L23,
+        "--side",
+        "L",
+    ]
     code, out = _run(history)
     assert code == 0 and "device export" in out and SESSION in out
     assert "reference Relaxed / F. TLB Prone L2-3 -> loaded Relaxed / F. TLB Sit. L2-3" in out
@@ -481,5 +586,6 @@ def test_myoton_db_end_to_end(tmp_path, analysis, capsys):
     code, out = _run([*history, "--source", "taps"])
     assert code == 0 and "0 session(s)" in out
     assert _run(["db", "export", "--db", str(db), str(tmp_path / "all.csv")])[1].startswith(
-        "wrote 4 analyses")  # fmt: skip
+        "wrote 4 analyses"
+    )
     assert main(["db", "check", "--db", str(db)]) == 0

@@ -46,7 +46,13 @@ from numpy.typing import NDArray
 from .errors import InputError
 from .recording import MAX_FREQUENCY_HZ, MIN_FREQUENCY_HZ, Recording
 
-__all__ = ["DEFAULT_PROBE_MASS_KG", "LOWPASS_HZ", "DeviceParameters", "device_parameters"]
+__all__ = [
+    "DEFAULT_PROBE_MASS_KG",
+    "DEVICE_JSON_KEYS",
+    "LOWPASS_HZ",
+    "DeviceParameters",
+    "device_parameters",
+]
 
 #: Default probe mass [kg]. Calibrated on the bundled real export
 #: (``data/myoton_export_anon.csv``): the median over its 2,970 taps of
@@ -55,6 +61,10 @@ __all__ = ["DEFAULT_PROBE_MASS_KG", "LOWPASS_HZ", "DeviceParameters", "device_pa
 DEFAULT_PROBE_MASS_KG = 0.039
 #: Cutoff of the zero-phase low-pass filter applied before peak picking [Hz].
 LOWPASS_HZ = 2.0 * MAX_FREQUENCY_HZ
+
+
+#: Keys of the JSON ``device`` object (:meth:`DeviceParameters.to_dict`).
+DEVICE_JSON_KEYS: tuple[str, ...] = ("F_hz", "D", "S_n_per_m", "R_ms", "C", "F_peak_hz")
 
 
 class DeviceParameters(NamedTuple):
@@ -99,14 +109,7 @@ class DeviceParameters(NamedTuple):
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON ``device`` object: ``F_hz, D, S_n_per_m, R_ms, C`` (plus ``F_peak_hz``)."""
-        return {
-            "F_hz": self.F_hz,
-            "D": self.D,
-            "S_n_per_m": self.S_n_per_m,
-            "R_ms": self.R_ms,
-            "C": self.C,
-            "F_peak_hz": self.F_peak_hz,
-        }
+        return {k: getattr(self, k) for k in DEVICE_JSON_KEYS}
 
 
 def _refine(y: NDArray, k: int, h: int = 1) -> tuple[float, float]:

@@ -76,6 +76,7 @@ from .inference.state import (
 from .model import complexes_from_decrements
 from .recording import read_device_export
 from .reliability.session import DEVICE_QUANTITIES, SessionValue, session_value
+from .vocabulary import flatten_summaries
 
 __all__ = [
     "CONDITION_KEYS",
@@ -106,7 +107,6 @@ CONDITION_KEYS = (
 SITE_KEYS = ("subject", "object", "location", "side")
 #: Taps a condition needs (the tap scatter is estimated).
 MIN_TAPS = 2
-_SUMMARY_COLS = ("mean", "sd", "hdi95_low", "hdi95_high")
 #: Device quantities whose loaded-minus-reference difference a pair reports.
 _PAIR_DELTAS = ("F_hz", "S_n_per_m")
 #: Posterior draws behind a pair's ``delta_*`` summaries and probabilities.
@@ -529,7 +529,7 @@ def analyze_export(
                 ref, load, res, groups, device, labelled_seed(base, "device pair", *ref, *load)
             )
         )
-        for key, (b, f) in ((ref, ("beta_0", "f_0")), (load, ("beta", "f"))):
+        for key, (b, f) in ((ref, ("beta_0", "f0_hz")), (load, ("beta", "f_hz"))):
             if key not in results:
                 results[key] = res
                 cond_rows.append(
@@ -538,7 +538,7 @@ def analyze_export(
     for key, res in zip(singles_, res_s, strict=True):
         results[key] = res
         cond_rows.append(
-            _condition_row(key, groups[key], res, "beta_0", "f_0", False, device[key])
+            _condition_row(key, groups[key], res, "beta_0", "f0_hz", False, device[key])
         )
     if not fit:
         cond_rows = [_condition_row(k, groups[k], None, "", "", False, device[k]) for k in device]
@@ -654,7 +654,7 @@ def shared_alpha_check(pairs) -> dict[str, Any]:
 
 def _summary_cols(prefix: str, s: Summary) -> dict[str, float]:
     """``{prefix}_mean``, ``_sd``, ``_hdi95_low``, ``_hdi95_high`` of a summary."""
-    return dict(zip([f"{prefix}_{c}" for c in _SUMMARY_COLS], s, strict=True))
+    return flatten_summaries({prefix: s}, (prefix,), missing=math.nan)  # type: ignore[return-value]
 
 
 _NAN_SUMMARY = Summary(math.nan, math.nan, math.nan, math.nan)

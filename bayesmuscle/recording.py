@@ -47,6 +47,7 @@ from .errors import InputError
 __all__ = [
     "DEFAULT_FS_HZ",
     "DEFAULT_TAP_DURATION_S",
+    "DEVICE_EXPORT_COLUMNS",
     "EXPORT_COLUMNS",
     "EXPORT_RANGES",
     "MAX_ABS_ACCELERATION_M_S2",
@@ -960,7 +961,7 @@ def atomic_write_text(path: Path, text: str) -> None:
 # ---------------------------------------------------------------------------
 
 #: Canonical column names of :func:`read_device_export`, keyed by the export's names.
-EXPORT_COLUMNS: dict[str, str] = {
+DEVICE_EXPORT_COLUMNS: dict[str, str] = {
     "Measurement ID": "measurement_id",
     "Measurement time": "measurement_time",
     "Iteration": "iteration",
@@ -984,6 +985,9 @@ EXPORT_COLUMNS: dict[str, str] = {
     "Assessor": "operator",
     "Tester": "operator",
 }
+#: The former name of :data:`DEVICE_EXPORT_COLUMNS` (kept for scripts that import
+#: it; :data:`bayesmuscle.store.STORE_CSV_COLUMNS` is the store's CSV header).
+EXPORT_COLUMNS = DEVICE_EXPORT_COLUMNS
 _EXPORT_REQUIRED = ("Subject", "Frequency", "Decrement")
 _EXPORT_NUMERIC = ("Frequency", "Stiffness", "Decrement", "Relaxation", "Creep", "Taptime")
 #: Lowest and highest logarithmic decrement D the analyses admit (dimensionless): the
@@ -1065,7 +1069,7 @@ def read_device_export(
     Returns
     -------
     pandas.DataFrame
-        Columns renamed per :data:`EXPORT_COLUMNS` (``F_hz`` the damped frequency
+        Columns renamed per :data:`DEVICE_EXPORT_COLUMNS` (``F_hz`` the damped frequency
         [Hz], ``S_n_per_m`` stiffness [N/m], ``D`` the one-period logarithmic
         decrement, ``R_ms`` relaxation time [ms], ``C`` creep, ``tap_time_ms``;
         an Operator/Rater/Examiner column as ``operator``), ``measurement_time``
@@ -1143,10 +1147,10 @@ def read_device_export(
                     decimals[name] = max(decimals[name], len(cell.split(mark)[-1]))
             columns[name].append(value)
     df = pd.DataFrame(columns)
-    df = df.rename(columns={c: EXPORT_COLUMNS.get(c, _snake(c)) for c in header})
+    df = df.rename(columns={c: DEVICE_EXPORT_COLUMNS.get(c, _snake(c)) for c in header})
     date_order = ""
     if "measurement_time" in df:
-        col = next(c for c in header if EXPORT_COLUMNS.get(c) == "measurement_time")
+        col = next(c for c in header if DEVICE_EXPORT_COLUMNS.get(c) == "measurement_time")
         cells, lines = list(df["measurement_time"]), list(df["row"])
         times, date_order = parse_dates(cells, lines, where, col, dayfirst)
         df["measurement_time"] = pd.to_datetime(pd.Series(times, dtype=object), errors="raise")
@@ -1162,7 +1166,7 @@ def read_device_export(
         encoding_guessed=decoded.guessed,
         date_order=date_order,
         decimal_mark=mark,
-        resolution={EXPORT_COLUMNS[c]: 10.0**-n for c, n in decimals.items()},
+        resolution={DEVICE_EXPORT_COLUMNS[c]: 10.0**-n for c, n in decimals.items()},
     )
     return df
 
@@ -1180,7 +1184,7 @@ def _check_header(header: list[str], where: str) -> None:
         )
     seen: dict[str, int] = {}
     for i, name in enumerate(header, start=1):
-        canonical = EXPORT_COLUMNS.get(name, _snake(name))
+        canonical = DEVICE_EXPORT_COLUMNS.get(name, _snake(name))
         if canonical in seen:
             first = header[seen[canonical] - 1]
             same = "appears twice" if first == name else f"and {first!r} are the same column"

@@ -55,7 +55,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from bayesmuscle.batch import MANIFEST_COLUMNS, run_batch  # noqa: E402
+from bayesmuscle.batch import BATCH_MANIFEST_COLUMNS, run_batch  # noqa: E402
 from bayesmuscle.model import MuscleState  # noqa: E402
 from bayesmuscle.simulate import save_multiscan, simulate_muscle  # noqa: E402
 
@@ -73,7 +73,7 @@ def simulate_cohort(folder: Path, n_muscles: int, taps: int, snr_db: float, seed
     if manifest.is_file() and stamp.is_file() and json.loads(stamp.read_text()) == settings:
         return manifest
     gen = np.random.default_rng(seed)
-    lines = [",".join(MANIFEST_COLUMNS)]
+    lines = [",".join(BATCH_MANIFEST_COLUMNS)]
     for i in range(n_muscles):
         state = MuscleState(
             Pi_d=gen.uniform(*PI_D_RANGE),

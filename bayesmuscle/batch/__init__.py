@@ -7,7 +7,7 @@ muscle-state posterior of its relaxed with its tensed taps
 all, resumably, and writes one results table. One module per job (imports point
 down the list):
 
-* :mod:`~bayesmuscle.batch.manifest` -- the manifest format, :func:`read_manifest`;
+* :mod:`~bayesmuscle.batch.manifest` -- the manifest format, :func:`read_batch_manifest`;
 * :mod:`~bayesmuscle.batch.tasks` -- :class:`AnalysisTask`, :func:`plan_batch`,
   the per-analysis seeds (:func:`analysis_seed`);
 * :mod:`~bayesmuscle.batch.worker` -- one analysis in a worker,
@@ -24,13 +24,21 @@ Every public name is importable from ``bayesmuscle.batch``.
 
 from .._parallel import BLAS_THREAD_VARIABLES
 from .executors import _init_worker
-from .manifest import MANIFEST_COLUMNS, STATES, ManifestRow, read_manifest
+from .manifest import (
+    BATCH_MANIFEST_COLUMNS,
+    MANIFEST_COLUMNS,
+    STATES,
+    ManifestRow,
+    read_batch_manifest,
+    read_manifest,
+)
 from .results import RESULT_COLUMNS, results_table, write_results
 from .run import BatchSummary, run_batch
 from .tasks import AnalysisTask, analysis_seed, plan_batch
 from .worker import RECORD_SCHEMA, _reusable, read_record, run_analysis
 
 __all__ = [
+    "BATCH_MANIFEST_COLUMNS",
     "BLAS_THREAD_VARIABLES",
     "MANIFEST_COLUMNS",
     "RECORD_SCHEMA",
@@ -43,6 +51,7 @@ __all__ = [
     "_reusable",
     "analysis_seed",
     "plan_batch",
+    "read_batch_manifest",
     "read_manifest",
     "read_record",
     "results_table",

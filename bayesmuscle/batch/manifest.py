@@ -1,7 +1,7 @@
 r"""The batch manifest: one tap file per row, grouped into analyses.
 
 Why a module of its own: ``MANIFEST.csv`` is a file format users write by hand;
-:func:`read_manifest` checks all of it at once (every missing file listed, with
+:func:`read_batch_manifest` checks all of it at once (every missing file listed, with
 its line) before anything runs.
 
 A study lists its taps in a manifest, ``MANIFEST.csv``, one tap file per row::
@@ -33,13 +33,24 @@ from typing import NamedTuple
 
 from ..errors import InputError
 from ..recording import data_lines, excerpt, header_error, read_text
+from ..vocabulary import MULTISCAN_STATES
 
-__all__ = ["MANIFEST_COLUMNS", "STATES", "ManifestRow", "read_manifest"]
+__all__ = [
+    "BATCH_MANIFEST_COLUMNS",
+    "MANIFEST_COLUMNS",
+    "STATES",
+    "ManifestRow",
+    "read_batch_manifest",
+    "read_manifest",
+]
 
-#: Columns a manifest must have (others are ignored).
-MANIFEST_COLUMNS = ("subject", "muscle", "side", "session", "state", "file")
-#: Tap states of a manifest.
-STATES = ("relaxed", "tensed")
+#: Columns a batch manifest must have (others are ignored).
+BATCH_MANIFEST_COLUMNS = ("subject", "muscle", "side", "session", "state", "file")
+#: The former name of :data:`BATCH_MANIFEST_COLUMNS` (a fatigue protocol's
+#: manifest has :data:`bayesmuscle.fatigue.PROBE_MANIFEST_COLUMNS`).
+MANIFEST_COLUMNS = BATCH_MANIFEST_COLUMNS
+#: Tap states of a batch manifest.
+STATES = MULTISCAN_STATES
 
 
 class ManifestRow(NamedTuple):
@@ -74,7 +85,7 @@ def _listing(items: Sequence[str], limit: int = 20) -> str:
     return shown + (f"; and {len(items) - limit} more" if len(items) > limit else "")
 
 
-def read_manifest(
+def read_batch_manifest(
     path: str | os.PathLike[str], *, root: str | os.PathLike[str] | None = None
 ) -> tuple[ManifestRow, ...]:
     """Read and validate a batch manifest (module docstring for the format).
@@ -82,7 +93,7 @@ def read_manifest(
     Parameters
     ----------
     path : str or path-like
-        ``MANIFEST.csv`` with the columns :data:`MANIFEST_COLUMNS` (any order, case
+        ``MANIFEST.csv`` with the columns :data:`BATCH_MANIFEST_COLUMNS` (any order, case
         insensitive, extra columns ignored).
     root : str or path-like, optional
         A folder every tap file must lie in (symlinks followed); default: anywhere.
@@ -111,17 +122,17 @@ def read_manifest(
         raise InputError(
             where,
             "the file has no header or rows",
-            f"give a CSV with the header {','.join(MANIFEST_COLUMNS)}",
+            f"give a CSV with the header {','.join(BATCH_MANIFEST_COLUMNS)}",
         )
     header = [h.strip().lower() for h in next(csv.reader([lines[0][1]]))]
-    if any(c not in header for c in MANIFEST_COLUMNS):
-        raise header_error(where, header, MANIFEST_COLUMNS)
-    col = {name: header.index(name) for name in MANIFEST_COLUMNS}
+    if any(c not in header for c in BATCH_MANIFEST_COLUMNS):
+        raise header_error(where, header, BATCH_MANIFEST_COLUMNS)
+    col = {name: header.index(name) for name in BATCH_MANIFEST_COLUMNS}
     if len(lines) == 1:
         raise InputError(
             where,
             "the manifest lists no taps (header only)",
-            "add one row per tap file: " + ",".join(MANIFEST_COLUMNS),
+            "add one row per tap file: " + ",".join(BATCH_MANIFEST_COLUMNS),
         )
     base = Path(path).resolve().parent
     rows: list[ManifestRow] = []
@@ -215,3 +226,8 @@ def _root(root: str | os.PathLike[str] | None) -> Path | None:
 def _inside(path: Path, top: Path) -> bool:
     """Whether ``path`` (symlinks followed) lies inside the folder ``top``."""
     return path.resolve().is_relative_to(top)
+
+
+#: The former name of :func:`read_batch_manifest` (a fatigue protocol's manifest is
+#: read by :func:`bayesmuscle.fatigue.read_probe_manifest`).
+read_manifest = read_batch_manifest

@@ -1,8 +1,9 @@
 r"""The results table of a batch: one row per analysis, as CSV and Parquet.
 
 Why a module of its own: ``results.csv`` is a file format other people's scripts
-read (its columns, :data:`RESULT_COLUMNS`, are kept; new ones are added at the
-end); it is rebuilt from the records alone.
+read (its columns, :data:`RESULT_COLUMNS`, are kept, new ones added at the end,
+and a renamed one is listed in ``CHANGELOG.md``); it is rebuilt from the records
+alone.
 
 Results folder
     ``RESULTS_DIR/analyses/<stem>.nc`` (the posterior,
@@ -23,41 +24,25 @@ from pathlib import Path
 from typing import Any
 
 from .._io import atomic_path, atomic_write_text, spreadsheet_safe_frame
+from ..vocabulary import STATE_SUMMARY_COLUMNS, flatten_summaries, summary_columns
 from .tasks import _KEY
 
 __all__ = ["RESULT_COLUMNS", "results_table", "write_results"]
 
-#: Summaries in the table: (column prefix, path into ``StateResult.to_dict()``).
-_SUMMARY_COLUMNS = (
-    ("Pi_d", ("Pi_d",)),
-    ("Pi_T", ("Pi_T",)),
-    ("Pi_T_decrement", ("Pi_T_decrement",)),
-    ("Pi_T_frequency", ("Pi_T_frequency",)),
-    ("r_alpha", ("r_alpha",)),
-    ("beta_relaxed", ("relaxed", "beta")),
-    ("f_hz_relaxed", ("relaxed", "f_hz")),
-    ("beta_tensed", ("tensed", "beta")),
-    ("f_hz_tensed", ("tensed", "f_hz")),
-)
-_STATS = ("mean", "sd", "hdi95_low", "hdi95_high")
-
-
-def _summary_columns(prefix: str) -> list[str]:
-    return [f"{prefix}_{s}" for s in _STATS]
-
-
-#: Columns of ``results.csv``: the issue's columns first, then the extras. Summaries
-#: are posterior mean, sd and 95 % HDI; ``Pi_*`` and ``r_alpha`` dimensionless,
-#: ``beta_*`` dimensionless, ``f_hz_*`` [Hz]; ``elapsed_s`` [s] is the analysis'
+#: Columns of ``results.csv``: the key, the model, ``Pi_d``, ``Pi_T``, ``converged``
+#: and ``error`` first, then the extras. Summaries are posterior mean, sd and 95 % HDI
+#: (:data:`~bayesmuscle.vocabulary.STATE_SUMMARY_COLUMNS`): ``Pi_*`` and ``r_alpha``
+#: dimensionless, ``beta_0`` and ``beta`` (relaxed, tensed) dimensionless,
+#: ``f0_hz`` and ``f_hz`` (relaxed, tensed) [Hz]; ``elapsed_s`` [s] is the analysis'
 #: wall time in its worker.
 RESULT_COLUMNS: tuple[str, ...] = (
     *_KEY,
     "model",
-    *_summary_columns("Pi_d"),
-    *_summary_columns("Pi_T"),
+    *summary_columns("Pi_d"),
+    *summary_columns("Pi_T"),
     "converged",
     "error",
-    *(c for prefix, _ in _SUMMARY_COLUMNS[2:] for c in _summary_columns(prefix)),
+    *(c for prefix, _ in STATE_SUMMARY_COLUMNS[2:] for c in summary_columns(prefix)),
     "ess_bulk_min",
     "rhat_max",
     "n_taps_relaxed",
@@ -81,14 +66,9 @@ def _get(d: Mapping[str, Any] | None, path: Sequence[str]) -> Any:
 
 
 def _row(record: Mapping[str, Any]) -> dict[str, Any]:
-    nan = math.nan
     row: dict[str, Any] = {k: record.get(k) for k in (*_KEY, "model")}
     result = record.get("result")
-    for prefix, path in _SUMMARY_COLUMNS:
-        s = _get(result, path)
-        lo, hi = s["hdi95"] if s else (None, None)
-        for stat, v in zip(_STATS, (_get(s, ("mean",)), _get(s, ("sd",)), lo, hi), strict=True):
-            row[f"{prefix}_{stat}"] = nan if v is None else float(v)
+    row.update(flatten_summaries(result or {}, missing=math.nan))
     diag = _get(result, ("diagnostics",)) or {}
     rejected = record.get("rejected") or []
     db = record.get("db") or {}

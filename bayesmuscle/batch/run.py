@@ -37,7 +37,7 @@ from ..inference import state as _state
 from ..inference.sampling import SamplerConfig
 from ..recording import DEFAULT_TAP_DURATION_S
 from .executors import _executor, _progress_bar
-from .manifest import read_manifest
+from .manifest import read_batch_manifest
 from .results import write_results
 from .store_adapter import _Store
 from .tasks import _ANALYSES, AnalysisTask, _check_model, _check_seed, plan_batch
@@ -135,7 +135,7 @@ def run_batch(
     Parameters
     ----------
     manifest : str or path-like
-        ``MANIFEST.csv`` (:func:`read_manifest`).
+        ``MANIFEST.csv`` (:func:`read_batch_manifest`).
     out_dir : str or path-like
         The results folder (created if missing).
     workers : int, optional
@@ -161,7 +161,7 @@ def run_batch(
         single-threaded BLAS; 'fork' limits it only if threadpoolctl is installed).
     root : str or path-like, optional
         Every tap file of the manifest must lie inside this folder
-        (:func:`read_manifest`).
+        (:func:`read_batch_manifest`).
 
     Returns
     -------
@@ -170,7 +170,7 @@ def run_batch(
     Raises
     ------
     InputError
-        For a bad manifest (:func:`read_manifest`), model, seed, worker count, both
+        For a bad manifest (:func:`read_batch_manifest`), model, seed, worker count, both
         ``workers`` and ``scheduler``, a missing dask, an unreachable scheduler, a
         bad store, or sessions that are not timestamps when ``db`` is given. Failed
         analyses do not raise: they are in the summary and the table.
@@ -191,7 +191,7 @@ def run_batch(
     _check_arguments(workers, scheduler, start_method)
     _check_model(model)
     seed = _check_seed(seed)
-    rows = read_manifest(manifest, root=root)
+    rows = read_batch_manifest(manifest, root=root)
     tasks = plan_batch(
         rows, out_dir, model=model, seed=seed, config=config, tap_duration_s=tap_duration_s
     )

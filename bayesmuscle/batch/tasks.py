@@ -184,7 +184,7 @@ def plan_batch(
     Parameters
     ----------
     rows : sequence of ManifestRow
-        From :func:`read_manifest`.
+        From :func:`read_batch_manifest`.
     out_dir : str or path-like
         The results folder.
     model : {"joint", "shared", "decrement"}, default "joint"

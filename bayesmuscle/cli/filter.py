@@ -27,7 +27,7 @@ if TYPE_CHECKING:
     from ..ukf import FilterResult
 
 #: Header of the ``--track`` CSV.
-TRACK_HEADER = ("time_s", "q", "q_sd", "n", "n_sd", "beta", "beta_sd")
+TRACK_HEADER = ("time_s", "q_m", "q_sd_m", "n", "n_sd", "beta", "beta_sd")
 
 
 def register(sub: argparse._SubParsersAction) -> None:

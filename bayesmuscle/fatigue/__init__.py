@@ -57,6 +57,7 @@ from .posterior import (
     fit_protocol_manifest,
     plot_fatigue_fit,
 )
+from .probes import PROBE_MANIFEST_COLUMNS, read_probe_manifest
 from .series import (
     BENCHMARK_ENDURANCE_LOADS,
     ENDURANCE_HEADER,
@@ -78,6 +79,7 @@ __all__ = [
     "ENDURANCE_HEADER",
     "ENDURANCE_POWER_LAW",
     "EXACT_LOAD_RANGE",
+    "PROBE_MANIFEST_COLUMNS",
     "REST_PROBE_OFFSETS_S",
     "REST_RECOVERY_MULTIPLIER",
     "SERIES_HEADER",
@@ -107,6 +109,7 @@ __all__ = [
     "plot_fatigue_fit",
     "probe_pi_t",
     "read_endurance",
+    "read_probe_manifest",
     "read_series",
     "simulate_capacity",
     "simulate_endurance_trials",

@@ -1,13 +1,13 @@
 """Probes recorded as tap files: the MANIFEST.csv and each probe's ``Pi_T`` posterior.
 
 Why a module of its own: a fatigue protocol recorded as taps is a file format
-(:func:`read_manifest`, :class:`ProbeManifest`), a simulator that writes it
+(:func:`read_probe_manifest`, :class:`ProbeManifest`), a simulator that writes it
 (:func:`simulate_probe_manifest`) and one muscle-state run per probe
 (:func:`probe_posteriors`, giving :class:`ProbePosteriors`). The fatigue fit
 (:mod:`~bayesmuscle.fatigue.posterior`) takes the result as its likelihood; it is
 joined end to end by :func:`~bayesmuscle.fatigue.posterior.fit_protocol_manifest`.
 
-See :func:`read_manifest` for the ``MANIFEST.csv`` format.
+See :func:`read_probe_manifest` for the ``MANIFEST.csv`` format.
 """
 
 from __future__ import annotations
@@ -36,16 +36,20 @@ from ..recording import (
     read_text,
     write_tap_csv,
 )
+from ..vocabulary import PROBE_MANIFEST_STATES as _PROBE_MANIFEST_STATES
 from .capacity import FatigueCurves, simulate_capacity
 from .series import ProbeSeries
 
 __all__ = [
     "MANIFEST_COLUMNS",
     "MANIFEST_STATES",
+    "PROBE_MANIFEST_COLUMNS",
+    "PROBE_MANIFEST_STATES",
     "ProbeManifest",
     "ProbePosteriors",
     "probe_posteriors",
     "read_manifest",
+    "read_probe_manifest",
     "simulate_probe_manifest",
 ]
 
@@ -113,14 +117,19 @@ class ProbePosteriors:
 # ---------------------------------------------------------------------------
 
 #: Required columns of MANIFEST.csv (any order); ``activation`` is optional.
-MANIFEST_COLUMNS: tuple[str, ...] = ("time_s", "state", "file")
+PROBE_MANIFEST_COLUMNS: tuple[str, ...] = ("time_s", "state", "file")
+#: The former name of :data:`PROBE_MANIFEST_COLUMNS` (a batch's manifest has
+#: :data:`bayesmuscle.batch.BATCH_MANIFEST_COLUMNS`).
+MANIFEST_COLUMNS = PROBE_MANIFEST_COLUMNS
 #: Allowed values of the ``state`` column.
-MANIFEST_STATES: tuple[str, ...] = ("relaxed", "probe")
+PROBE_MANIFEST_STATES: tuple[str, ...] = _PROBE_MANIFEST_STATES
+#: The former name of :data:`PROBE_MANIFEST_STATES`.
+MANIFEST_STATES = PROBE_MANIFEST_STATES
 
 
 @dataclass(frozen=True, eq=False)
 class ProbeManifest:
-    """A fatigue protocol recorded as tap files (from :func:`read_manifest`).
+    """A fatigue protocol recorded as tap files (from :func:`read_probe_manifest`).
 
     Parameters
     ----------
@@ -154,7 +163,7 @@ class ProbeManifest:
         return len(self.probe_files)
 
 
-def read_manifest(path: str | os.PathLike[str]) -> ProbeManifest:
+def read_probe_manifest(path: str | os.PathLike[str]) -> ProbeManifest:
     """Read a MANIFEST.csv: a fatigue protocol given as tap recordings at known times.
 
     Format: comma-separated, header with the columns ``time_s``, ``state``, ``file``
@@ -216,8 +225,8 @@ def read_manifest(path: str | os.PathLike[str]) -> ProbeManifest:
         )
     head_no, head = lines[0]
     header = [h.strip().strip('"').lower() for h in next(csv.reader([head]))]
-    allowed = (*MANIFEST_COLUMNS, "activation")
-    missing = [c for c in MANIFEST_COLUMNS if c not in header]
+    allowed = (*PROBE_MANIFEST_COLUMNS, "activation")
+    missing = [c for c in PROBE_MANIFEST_COLUMNS if c not in header]
     unknown = [h for h in header if h not in allowed]
     dupes = sorted({h for h in header if header.count(h) > 1})
     if missing or unknown or dupes:
@@ -259,11 +268,11 @@ def read_manifest(path: str | os.PathLike[str]) -> ProbeManifest:
             )
         last_t = t
         state = cells[col["state"]].lower()
-        if state not in MANIFEST_STATES:
+        if state not in PROBE_MANIFEST_STATES:
             raise InputError(
                 f"{where} line {lineno}",
                 f"unknown state {cells[col['state']]!r}",
-                f"use one of {', '.join(MANIFEST_STATES)}",
+                f"use one of {', '.join(PROBE_MANIFEST_STATES)}",
             )
         name = cells[col["file"]]
         if not name:
@@ -338,6 +347,11 @@ def read_manifest(path: str | os.PathLike[str]) -> ProbeManifest:
     )
 
 
+#: The former name of :func:`read_probe_manifest` (a batch's manifest is read by
+#: :func:`bayesmuscle.batch.read_batch_manifest`).
+read_manifest = read_probe_manifest
+
+
 def probe_posteriors(
     manifest: ProbeManifest,
     *,
@@ -377,7 +391,7 @@ def probe_posteriors(
     Parameters
     ----------
     manifest : ProbeManifest
-        From :func:`read_manifest`.
+        From :func:`read_probe_manifest`.
     model : {"joint", "shared", "decrement"}, default "joint"
         Muscle-state model.
     state_config : SamplerConfig, optional

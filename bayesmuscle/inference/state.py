@@ -88,6 +88,7 @@ from ..recording import (
     read_tap_csv,
     tap_inputs,
 )
+from ..vocabulary import MULTISCAN_STATES, canonical_variable, rename_variables
 from .sampling import (
     Diagnostics,
     SamplerConfig,
@@ -130,7 +131,7 @@ __all__ = [
 _TWO_PI = 2.0 * math.pi
 StateModel = Literal["joint", "shared", "decrement"]
 MODELS: tuple[str, ...] = ("joint", "shared", "decrement")
-_STATES = ("relaxed", "tensed")
+_STATES = MULTISCAN_STATES
 
 #: emcee settings for stage 2: walkers start from the Laplace approximation of the
 #: muscle-level posterior; after the warm-up each ensemble's independence proposal is
@@ -435,7 +436,7 @@ class StateResult(NamedTuple):
         ``"joint"``, ``"shared"`` or ``"decrement"``.
     idata : arviz.InferenceData
         ``posterior`` (``Pi_d``, ``Pi_T``, ``Pi_T_decrement``, ``Pi_T_frequency``,
-        ``r_alpha``, ``beta_0``, ``beta``, ``f_0``, ``f`` [Hz], ``n_0``, ``n``,
+        ``r_alpha``, ``beta_0``, ``beta``, ``f0_hz``, ``f_hz`` [Hz], ``n_0``, ``n``,
         ``omega_0``, ``omega`` [rad/s], tap scatter ``sigma_*``), ``sample_stats``,
         ``log_likelihood`` (``taps``, one value per tap, for LOO),
         ``posterior_predictive`` (a new tap's ``beta``/``f`` per state and each tap's
@@ -470,7 +471,8 @@ class StateResult(NamedTuple):
 
     def draws(self, name: str) -> NDArray[np.float64]:
         """All posterior draws of a scalar quantity, flattened."""
-        return np.asarray(self.idata.posterior[name].values, dtype=float).ravel()
+        post = self.idata.posterior
+        return np.asarray(post[canonical_variable(name)].values, dtype=float).ravel()
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``bayesmuscle state --json`` (two-state models)."""
@@ -480,7 +482,7 @@ class StateResult(NamedTuple):
                 "model": "single",
                 "Pi_d": s["Pi_d"].to_dict(),
                 "beta": s["beta_0"].to_dict(),
-                "f_hz": s["f_0"].to_dict(),
+                "f_hz": s["f0_hz"].to_dict(),
                 "n_taps": len(self.relaxed),
                 "diagnostics": self.diagnostics.to_dict(),
                 "rejected": [{"file": f, "error": e} for f, e in self.rejected],
@@ -494,12 +496,12 @@ class StateResult(NamedTuple):
             "r_alpha": None if self.model == "shared" else s["r_alpha"].to_dict(),
             "relaxed": {
                 "beta": s["beta_0"].to_dict(),
-                "f_hz": s["f_0"].to_dict(),
+                "f_hz": s["f0_hz"].to_dict(),
                 "n_taps": len(self.relaxed),
             },
             "tensed": {
                 "beta": s["beta"].to_dict(),
-                "f_hz": s["f"].to_dict(),
+                "f_hz": s["f_hz"].to_dict(),
                 "n_taps": len(self.tensed),
             },
             "loo": dict(self.loo) if self.loo is not None else None,
@@ -517,12 +519,12 @@ _SUMMARY_VARS = (
     "r_alpha",
     "beta_0",
     "beta",
-    "f_0",
-    "f",
+    "f0_hz",
+    "f_hz",
     "n_0",
     "n",
 )
-_SINGLE_VARS = ("Pi_d", "beta_0", "f_0", "n_0")
+_SINGLE_VARS = ("Pi_d", "beta_0", "f0_hz", "n_0")
 
 
 def _to_physical(ln_n: NDArray, ln_w: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
@@ -542,7 +544,7 @@ def _derived(samples: NDArray, spec: _Spec) -> dict[str, NDArray]:
     out = {
         "Pi_d": n0,
         "beta_0": b0,
-        "f_0": f0,
+        "f0_hz": f0,
         "n_0": n0,
         "omega_0": w0,
         "sigma_n_relaxed": sg[:, 0],
@@ -559,7 +561,7 @@ def _derived(samples: NDArray, spec: _Spec) -> dict[str, NDArray]:
                 "Pi_T_frequency": pt_freq,
                 "r_alpha": (nt * wt) / (n0 * w0),
                 "beta": bt,
-                "f": ft,
+                "f_hz": ft,
                 "n": nt,
                 "omega": wt,
                 "sigma_n_tensed": sg[:, 2],
@@ -749,7 +751,7 @@ def analyze_condition(
     -------
     StateResult
         With ``model == "single"``, an empty ``tensed`` and only the relaxed-state
-        summaries (``Pi_d``, ``beta_0``, ``f_0``, ``n_0``).
+        summaries (``Pi_d``, ``beta_0``, ``f0_hz``, ``n_0``).
     """
     prior = prior or StatePrior()
     seed = seed_of(rng)
@@ -859,6 +861,7 @@ def load_state_result(path: str | os.PathLike[str]) -> StateResult:
     attrs = idata.posterior.attrs
     if "model" not in attrs or "tap_estimates" not in attrs:
         raise InputError(str(path), "is not a muscle-state result", "give a file from --save")
+    idata.posterior = rename_variables(idata.posterior)  # files written before the vocabulary
     est = json.loads(attrs["tap_estimates"])
     names = _SINGLE_VARS if attrs["model"] == "single" else _SUMMARY_VARS
     summaries = {v: summarize(idata.posterior[v].values) for v in names}

@@ -626,6 +626,11 @@ EXTRA_VARIABLES = (
 _ONE_MODE = TapModel().descriptor
 
 
+#: Keys of the ``device`` and ``diagnostics`` objects of ``bayesmuscle taps --json``.
+_TAP_DEVICE_KEYS = ("F_hz", "D", "S_n_per_m", "R_ms", "C")
+_TAP_DIAGNOSTIC_KEYS = ("ess_bulk_min", "rhat_max", "converged")
+
+
 class TapResult(NamedTuple):
     """The posterior of one tap.
 
@@ -693,18 +698,15 @@ class TapResult(NamedTuple):
 
     def to_dict(self) -> dict[str, Any]:
         """The CLI's JSON object (without ``file``): device, SUMMARYs, diagnostics, model, QC."""
-        keys = ("F_hz", "D", "S_n_per_m", "R_ms", "C")
-        dev = self.device._asdict() if self.device is not None else {}
+        # the objects' own JSON, cut to the keys of the tap contract
+        dev = self.device.to_dict() if self.device is not None else {}
+        diag = self.diagnostics.to_dict()
         out: dict[str, Any] = {
-            "device": {k: dev.get(k) for k in keys},
+            "device": {k: dev.get(k) for k in _TAP_DEVICE_KEYS},
             "beta": self.beta.to_dict(),
             "n": self.n.to_dict(),
             "f_hz": self.f_hz.to_dict(),
-            "diagnostics": {
-                "ess_bulk_min": self.diagnostics.ess_bulk_min,
-                "rhat_max": self.diagnostics.rhat_max,
-                "converged": bool(self.diagnostics.converged),
-            },
+            "diagnostics": {k: diag[k] for k in _TAP_DIAGNOSTIC_KEYS},
             "tap_model": self.tap_model,
             "posterior_method": {
                 "method": self.method,

@@ -1,8 +1,9 @@
 """A tidy CSV of every analysis in a store, one row per analysis.
 
 Why a module of its own: the CSV is a file format other people's scripts read
-(its columns, :data:`EXPORT_COLUMNS`, are kept; new ones are added at the end); it
-is made from the stored JSON summaries without reading any posterior file.
+(its columns, :data:`STORE_CSV_COLUMNS`, are kept, new ones added at the end, and a
+renamed one is listed in ``CHANGELOG.md``); it is made from the stored JSON
+summaries without reading any posterior file.
 """
 
 from __future__ import annotations
@@ -19,29 +20,17 @@ from typing import Any, NamedTuple
 from .._io import spreadsheet_safe
 from ..errors import InputError
 from ..recording import atomic_write_text
+from ..vocabulary import STATE_SUMMARY_COLUMNS, flatten_summaries, summary_columns
 from .connection import _open
 from .names import _condition_label, _time_key
-from .queries import _analysis_table, _summary
+from .queries import _analysis_table
 from .schema import SOURCES
 
-__all__ = ["EXPORT_COLUMNS", "ExportResult", "export_csv"]
+__all__ = ["EXPORT_COLUMNS", "STORE_CSV_COLUMNS", "ExportResult", "export_csv"]
 
-
-#: Summaries in the export (posterior variable, column prefix, key path in the JSON).
-_EXPORT_SUMMARIES = (
-    ("Pi_d", ("Pi_d",)),
-    ("Pi_T", ("Pi_T",)),
-    ("Pi_T_decrement", ("Pi_T_decrement",)),
-    ("Pi_T_frequency", ("Pi_T_frequency",)),
-    ("r_alpha", ("r_alpha",)),
-    ("beta_0", ("relaxed", "beta")),
-    ("f_0_hz", ("relaxed", "f_hz")),
-    ("beta", ("tensed", "beta")),
-    ("f_hz", ("tensed", "f_hz")),
-)
 
 #: Columns of :func:`export_csv`, one row per analysis.
-EXPORT_COLUMNS: tuple[str, ...] = (
+STORE_CSV_COLUMNS: tuple[str, ...] = (
     "subject",
     "muscle",
     "side",
@@ -56,7 +45,7 @@ EXPORT_COLUMNS: tuple[str, ...] = (
     "n_taps_relaxed",
     "n_taps_tensed",
     "n_rejected",
-    *(f"{p}_{s}" for p, _ in _EXPORT_SUMMARIES for s in ("mean", "sd", "hdi95_low", "hdi95_high")),
+    *(c for prefix, _ in STATE_SUMMARY_COLUMNS for c in summary_columns(prefix)),
     "ess_bulk_min",
     "rhat_max",
     "posterior_path",
@@ -67,6 +56,10 @@ EXPORT_COLUMNS: tuple[str, ...] = (
     "export_path",
     "export_sha256",
 )
+
+#: The former name of :data:`STORE_CSV_COLUMNS` (kept for scripts that import it;
+#: :data:`bayesmuscle.recording.DEVICE_EXPORT_COLUMNS` is the device export's header).
+EXPORT_COLUMNS = STORE_CSV_COLUMNS
 
 
 class ExportResult(NamedTuple):
@@ -106,20 +99,12 @@ def _export_row(r: sqlite3.Row, source: str) -> dict[str, Any]:
         "export_path": r["export_path"] if device else None,
         "export_sha256": r["export_sha256"] if device else None,
     }
-    for prefix, keys in _EXPORT_SUMMARIES:
-        d: Any = s
-        for k in keys:
-            d = d.get(k) if isinstance(d, dict) else None
-        summ = _summary(d)
-        for suffix, v in zip(
-            ("mean", "sd", "hdi95_low", "hdi95_high"), summ or (None,) * 4, strict=True
-        ):
-            row[f"{prefix}_{suffix}"] = v
+    row.update(flatten_summaries(s))
     return row
 
 
 def export_csv(db: str | os.PathLike[str], out: str | os.PathLike[str]) -> ExportResult:
-    """Write every analysis as one row of a tidy CSV (:data:`EXPORT_COLUMNS`).
+    """Write every analysis as one row of a tidy CSV (:data:`STORE_CSV_COLUMNS`).
 
     Tap analyses and device-export analyses (``source`` ``"taps"`` or ``"device
     export"``; ``analysis_id`` is the row of ``analyses`` or ``device_analyses``);
@@ -168,7 +153,7 @@ def export_csv(db: str | os.PathLike[str], out: str | os.PathLike[str]) -> Expor
         )
         table = [_export_row(r, source) for source, r in rows]
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=EXPORT_COLUMNS, lineterminator="\n")
+    writer = csv.DictWriter(buf, fieldnames=STORE_CSV_COLUMNS, lineterminator="\n")
     writer.writeheader()
     for row in table:
         writer.writerow({k: _csv_cell(v) for k, v in row.items()})

@@ -25,6 +25,7 @@ from ..errors import InputError
 from ..inference.sampling import Summary, load_netcdf
 from ..inference.state import StateResult, load_state_result
 from ..reliability.session import SessionValue
+from ..vocabulary import variable_spellings
 from .conditions import condition_values
 from .connection import PENDING_PREFIX, _open, pending_is_stale, posterior_file, posteriors_dir
 from .names import (
@@ -112,6 +113,8 @@ def load_draws(
 
 
 def _scalar_draws(post, name: str, what: str) -> NDArray[np.float64]:
+    # a file written before the vocabulary has the former names (f_0 for f0_hz)
+    name = next((n for n in variable_spellings(name) if n in post), name)
     if name not in post:
         raise InputError(
             what,

@@ -43,6 +43,7 @@ import sqlite3
 from collections.abc import Callable, Sequence
 
 from ..recording import DEFAULT_TAP_DURATION_S
+from ..vocabulary import STORED_STATES
 
 __all__ = ["APPLICATION_ID", "SCHEMA_VERSION", "SOURCES", "STATES"]
 
@@ -50,8 +51,8 @@ __all__ = ["APPLICATION_ID", "SCHEMA_VERSION", "SOURCES", "STATES"]
 SCHEMA_VERSION = 4
 #: ``PRAGMA application_id`` of a bayesmuscle store (ASCII "BMST").
 APPLICATION_ID = 0x424D5354
-#: Measurement states.
-STATES = ("relaxed", "tensed", "probe")
+#: Measurement states (the states a stored tap may have).
+STATES = STORED_STATES
 #: Where an analysis comes from: tap files (table ``analyses``, :func:`add_session`)
 #: or a device export (table ``device_analyses``, :func:`store_export`).
 SOURCES = ("taps", "device export")

@@ -16,7 +16,7 @@ import pytest
 
 from bayesmuscle import store
 from bayesmuscle._io import spreadsheet_safe, spreadsheet_safe_frame
-from bayesmuscle.batch import read_manifest
+from bayesmuscle.batch import read_batch_manifest
 from bayesmuscle.cli import main
 from bayesmuscle.errors import InputError
 from tests.batch.helpers import HEADER
@@ -71,8 +71,8 @@ def test_root_confines_the_manifest(tmp_path, capsys):
     (inside / "escape.csv").symlink_to("/etc/hostname")
     manifest = _manifest(inside, ["a.csv", "b.csv", "/etc/hostname", "escape.csv"])
     with pytest.raises(InputError, match=r"2 tap file\(s\) lie outside --root.*line 4; line 5"):
-        read_manifest(manifest, root=inside)
-    assert len(read_manifest(manifest)) == 4  # without a root: anywhere
+        read_batch_manifest(manifest, root=inside)
+    assert len(read_batch_manifest(manifest)) == 4  # without a root: anywhere
     out = tmp_path / "out"
     assert main(["batch", str(manifest), "--out", str(out), "--root", str(inside)]) == 2
     assert "outside --root" in capsys.readouterr().err and not out.exists()
@@ -82,11 +82,11 @@ def test_manifest_names_and_sides_have_one_spelling(tmp_path):
     (tmp_path / "a.csv").write_text("x\n")
     (tmp_path / "b.csv").write_text("x\n")
     nfd = unicodedata.normalize("NFD", "José")
-    rows = read_manifest(_manifest(tmp_path, ["a.csv", "b.csv"], subject=nfd, side="right"))
+    rows = read_batch_manifest(_manifest(tmp_path, ["a.csv", "b.csv"], subject=nfd, side="right"))
     assert {r.subject for r in rows} == {unicodedata.normalize("NFC", "José")}
     assert {r.side for r in rows} == {"R"}
     with pytest.raises(InputError, match=r"line 2.*not a side"):
-        read_manifest(_manifest(tmp_path, ["a.csv", "b.csv"], side="middle"))
+        read_batch_manifest(_manifest(tmp_path, ["a.csv", "b.csv"], side="middle"))
 
 
 @pytest.mark.slow

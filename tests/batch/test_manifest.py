@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from bayesmuscle.batch import (
-    read_manifest,
+    read_batch_manifest,
     run_batch,
 )
 from bayesmuscle.errors import InputError
@@ -37,18 +37,18 @@ from tests.batch.helpers import HEADER, _manifest
 )
 def test_manifest_errors(tmp_path, text, match):
     with pytest.raises(InputError, match=match):
-        read_manifest(_manifest(tmp_path, text))
+        read_batch_manifest(_manifest(tmp_path, text))
 
 
 def test_manifest_missing_and_options(tmp_path):
     with pytest.raises(InputError, match="no such file"):
-        read_manifest(tmp_path / "MANIFEST.csv")
+        read_batch_manifest(tmp_path / "MANIFEST.csv")
     p = _manifest(
         tmp_path,
         "# cohort\nFile,State,Session,Side,Muscle,Subject,notes\n\n"
         "a.csv,Relaxed,1,,m,S,first\nb.csv,tensed,1,,m,S,\n",
     )
-    rows = read_manifest(p)
+    rows = read_batch_manifest(p)
     assert [(r.line, r.state, r.side, r.path) for r in rows] == [
         (4, "relaxed", "", tmp_path / "a.csv"),
         (5, "tensed", "", tmp_path / "b.csv"),

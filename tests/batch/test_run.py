@@ -17,7 +17,7 @@ from bayesmuscle.batch import (
     RESULT_COLUMNS,
     analysis_seed,
     plan_batch,
-    read_manifest,
+    read_batch_manifest,
     run_batch,
 )
 from bayesmuscle.errors import InputError
@@ -83,7 +83,7 @@ def test_rerun_skips_finished_analyses(cohort, reference):
     assert [(p.stat().st_ino, p.stat().st_mtime_ns) for p in records] == stamps
     assert not list((out / "analyses").glob(".*.tmp"))
     # another seed is another request: recomputed, not skipped
-    tasks = plan_batch(read_manifest(cohort), out, seed=SEED + 1, config=FAST)
+    tasks = plan_batch(read_batch_manifest(cohort), out, seed=SEED + 1, config=FAST)
     assert not any(batch._reusable(t, batch.read_record(t)) for t in tasks)
 
 

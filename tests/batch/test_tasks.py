@@ -12,7 +12,7 @@ import pytest
 from bayesmuscle.batch import (
     analysis_seed,
     plan_batch,
-    read_manifest,
+    read_batch_manifest,
 )
 from tests.batch.helpers import FAST, SEED
 
@@ -36,7 +36,7 @@ def test_analysis_seed_is_the_documented_formula():
 
 
 def test_plan_groups_rows_into_picklable_tasks(cohort, tmp_path):
-    rows = read_manifest(cohort)
+    rows = read_batch_manifest(cohort)
     assert len(rows) == 16
     tasks = plan_batch(rows, tmp_path, model="shared", seed=SEED, config=FAST)
     assert [t.key for t in tasks] == [

@@ -197,7 +197,7 @@ def test_export_csv(cli_db, tmp_path, capsys):
     assert "wrote 2 analyses" in capsys.readouterr().out
     with open(out, newline="") as fh:
         rows = list(csv.DictReader(fh))
-    assert tuple(rows[0]) == store.EXPORT_COLUMNS and len(rows) == 2
+    assert tuple(rows[0]) == store.STORE_CSV_COLUMNS and len(rows) == 2
     assert [float(r["Pi_T_mean"]) for r in rows] == [a["result"]["Pi_T"]["mean"] for a in added]
     assert {r["subject"] for r in rows} == {"S01"} and rows[1]["n_taps_tensed"] == "8"
 

@@ -26,7 +26,7 @@ def test_json_track_and_plot(tmp_path, tap_file, tap_mode, capsys):
     assert abs(out["beta"]["mean"] - tap_mode.beta) <= Z_BAND * out["beta"]["sd"]
     assert 0.8 < out["nis_mean"] < 1.2
     lines = track.read_text().splitlines()
-    assert lines[0] == "time_s,q,q_sd,n,n_sd,beta,beta_sd" == ",".join(TRACK_HEADER)
+    assert lines[0] == "time_s,q_m,q_sd_m,n,n_sd,beta,beta_sd" == ",".join(TRACK_HEADER)
     assert len(lines) - 1 == 1280 - 48  # one row per filtered sample (after the 15 ms tap)
     first = [float(v) for v in lines[1].split(",")]
     assert first[0] == 0.015 and first[4] > 0

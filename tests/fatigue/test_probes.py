@@ -11,9 +11,9 @@ from bayesmuscle.fatigue.posterior import (
     ProbePosteriors,
     fit_fatigue,
     fit_protocol_manifest,
-    read_manifest,
     simulate_probe_manifest,
 )
+from bayesmuscle.fatigue.probes import read_probe_manifest
 from tests.fatigue.helpers import PI_T_MAX, QUICK, TRUTH, _quiet
 
 
@@ -43,14 +43,14 @@ def _manifest(tmp_path, header, rows):
 
 
 def test_read_manifest_groups_probes(tmp_path):
-    m = read_manifest(_manifest(tmp_path, "time_s,state,file,activation", GOOD_ROWS))
+    m = read_probe_manifest(_manifest(tmp_path, "time_s,state,file,activation", GOOD_ROWS))
     assert len(m) == 2 and [p.name for p in m.relaxed] == ["r1.csv", "r2.csv"]
     np.testing.assert_array_equal(m.probe_time_s, [0.0, 60.0])
     np.testing.assert_array_equal(m.activation, [1.0, 0.0])
     assert [f.name for f in m.probe_files[1]] == ["b1.csv", "b2.csv"]
     # without the activation column every interval is rest; columns in any order
     rows = [",".join(reversed(r.split(",")[:3])) for r in GOOD_ROWS]
-    m2 = read_manifest(_manifest(tmp_path, "file,state,time_s", rows))
+    m2 = read_probe_manifest(_manifest(tmp_path, "file,state,time_s", rows))
     np.testing.assert_array_equal(m2.activation, [0.0, 0.0])
 
 
@@ -75,7 +75,7 @@ def test_read_manifest_groups_probes(tmp_path):
 )
 def test_bad_manifests(tmp_path, header, rows, match):
     with pytest.raises(InputError, match=match):
-        read_manifest(_manifest(tmp_path, header, rows))
+        read_probe_manifest(_manifest(tmp_path, header, rows))
 
 
 @pytest.fixture(scope="module")

@@ -98,7 +98,7 @@ def test_recovers_the_simulated_state(paper_muscle, joint_result):
         ("Pi_T", state.Pi_T),
         ("Pi_d", state.Pi_d),
         ("r_alpha", 1.0),
-        ("f_0", state.f0_hz),
+        ("f0_hz", state.f0_hz),
         ("beta_0", state.relaxed.beta),
     ):
         assert s[name].hdi_low < truth < s[name].hdi_high, name

@@ -25,8 +25,8 @@ _FAKE_VARS = (
     "r_alpha",
     "beta_0",
     "beta",
-    "f_0",
-    "f",
+    "f0_hz",
+    "f_hz",
     "n_0",
     "n",
 )

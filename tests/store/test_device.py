@@ -460,7 +460,7 @@ def test_history_export_and_compare_include_device_rows(db_copy, analysis, tmp_p
     out = store.export_csv(db, tmp_path / "cohort.csv")
     with open(out.path, newline="") as fh:
         rows = list(csv.DictReader(fh))
-    assert out.n_rows == len(rows) == 5 and tuple(rows[0]) == store.EXPORT_COLUMNS
+    assert out.n_rows == len(rows) == 5 and tuple(rows[0]) == store.STORE_CSV_COLUMNS
     assert [(r["muscle"], r["side"], r["source"]) for r in rows] == [
         (L23, "L", DEVICE),
         (L23, "L", "taps"),

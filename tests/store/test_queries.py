@@ -54,7 +54,7 @@ def test_history_and_export_contents(db, scans, tmp_path):
     with open(res.path, newline="") as fh:
         rows = list(csv.DictReader(fh))
     assert res.n_rows == len(rows) == 4
-    assert tuple(rows[0]) == store.EXPORT_COLUMNS
+    assert tuple(rows[0]) == store.STORE_CSV_COLUMNS
     assert [(r["side"], r["session"]) for r in rows] == [
         ("L", "2024-05-01T10:00:00"),
         ("L", "2024-05-08T00:00:00"),

@@ -6,7 +6,7 @@ import numbers
 
 import numpy as np
 
-__all__ = ["RNGLike", "as_generator", "labelled_seed", "seed_of", "spawn"]
+__all__ = ["RNGLike", "as_generator", "base_seed", "labelled_seed", "seed_of", "spawn"]
 
 RNGLike = np.random.Generator | int | None
 
@@ -50,6 +50,23 @@ def seed_of(rng: RNGLike) -> int | None:
     """The integer seed an ``rng`` argument was given as, or ``None`` (to record with results)."""
     is_int = isinstance(rng, numbers.Integral) and not isinstance(rng, bool)
     return int(rng) if is_int else None
+
+
+def base_seed(rng: RNGLike) -> int:
+    """The base seed of :func:`labelled_seed` for an ``rng`` argument.
+
+    An integer seed of any integer type (``0``, ``numpy.int64(0)``) is its own base
+    seed, so both give the same numbers; a generator or ``None`` gives one draw in
+    ``[0, 2**62)`` (continuing the generator's stream).
+
+    Raises
+    ------
+    TypeError, ValueError
+        As :func:`as_generator` for an ``rng`` of another type or a negative seed.
+    """
+    seed = seed_of(rng)
+    gen = as_generator(rng)  # checks the argument
+    return seed if seed is not None else int(gen.integers(2**62))
 
 
 def spawn(rng: RNGLike, n: int) -> list[np.random.Generator]:

@@ -62,7 +62,7 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 
 from ._parallel import local_pool
-from ._random import RNGLike, as_generator, labelled_seed
+from ._random import RNGLike, as_generator, base_seed, labelled_seed
 from .errors import InputError
 from .inference.sampling import SamplerConfig, Summary, summarize
 from .inference.state import (
@@ -504,7 +504,7 @@ def analyze_export(
 
     # one seed per fit from the base seed and the fit's names: a pair's numbers do not
     # depend on which other conditions were selected
-    base = int(as_generator(rng).integers(2**62)) if not isinstance(rng, int) else rng
+    base = base_seed(rng)
     jobs_p = [
         (taps(r), taps(t), model, prior, config, labelled_seed(base, "pair", *r, *t))
         for r, t in pairs

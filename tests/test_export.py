@@ -188,6 +188,14 @@ def test_the_later_visit_is_its_own_condition(tmp_path, capsys):
     assert {"conditions", "pairs", "shared_alpha", "model", "dropped", "notes"} <= set(out)
 
 
+def test_a_numpy_integer_seed_gives_the_numbers_of_the_same_int(tmp_path):
+    rows = _taps(1, "16/03/2026", "S01", 15.0, n=4)
+    path = _csv(tmp_path, rows)
+    a = analyze_export(path, config=QUICK, rng=0).conditions
+    b = analyze_export(path, config=QUICK, rng=np.int64(0)).conditions
+    assert a.equals(b)
+
+
 def test_device_quantities_have_the_closed_form_posterior(tmp_path):
     from scipy import stats
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
@@ -11,6 +10,7 @@ import xarray as xr
 
 from bayesmuscle import vocabulary as vocab
 from bayesmuscle.inference.sampling import Summary
+from tests.inference.helpers import small_state_result
 
 
 def test_flatten_summaries_takes_summaries_and_json_alike():
@@ -75,26 +75,9 @@ def test_former_names_of_the_colliding_names_still_import():
     assert batch.BATCH_MANIFEST_COLUMNS != probes.PROBE_MANIFEST_COLUMNS
 
 
-def _result():
-    """A small state result with the vocabulary's variable names (no sampling)."""
-    from bayesmuscle.inference.sampling import Diagnostics, arviz, summarize
-    from bayesmuscle.inference.state import StateResult
-    from tests.store.helpers import _FAKE_VARS
-
-    gen = np.random.default_rng(0)
-    post = {k: 1.0 + gen.standard_normal((2, 20)) for k in _FAKE_VARS}
-    diag = Diagnostics(40.0, 40.0, 1.0, 2.0, 20, True)
-    idata = arviz().from_dict(posterior=post)
-    idata.posterior.attrs.update(
-        {"model": "joint", "seed": 3, "rejected": "[]", "diagnostics": json.dumps(diag.to_dict())}
-    )
-    summaries = {k: summarize(v) for k, v in post.items()}
-    return StateResult("joint", idata, summaries, diag, (), ())
-
-
 @pytest.mark.parametrize("old", ["f_0", "f"])
 def test_a_state_result_answers_to_the_former_names(old):
-    res = _result()
+    res = small_state_result()
     np.testing.assert_array_equal(res.draws(old), res.draws(vocab.canonical_variable(old)))
 
 
@@ -102,7 +85,7 @@ def test_a_posterior_file_with_the_former_names_loads_with_the_new(tmp_path):
     from bayesmuscle.inference.sampling import load_netcdf, save_netcdf
     from bayesmuscle.inference.state import load_state_result, save_state_result
 
-    res = _result()
+    res = small_state_result()
     path = save_state_result(res, tmp_path / "new.nc")
     idata = load_netcdf(path)
     idata.posterior = idata.posterior.rename({"f0_hz": "f_0", "f_hz": "f"})  # as written before

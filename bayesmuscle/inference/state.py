@@ -62,6 +62,7 @@ Priors (:class:`StatePrior`)
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import math
@@ -830,8 +831,13 @@ def _fit(est_r, est_t, model, prior, config, gen):
 
 
 def save_state_result(result: StateResult, path: str | os.PathLike[str]) -> Path:
-    """Save a state result's InferenceData (with its tap estimates) as netCDF."""
-    idata = result.idata
+    """Save a state result's InferenceData (with its tap estimates) as netCDF.
+
+    The tap estimates travel in the posterior's attributes of a shallow copy: the
+    result's own ``idata`` is left as it was.
+    """
+    idata = copy.copy(result.idata)
+    idata.posterior = result.idata.posterior.copy(deep=False)  # its own attrs
     idata.posterior.attrs["tap_estimates"] = json.dumps(
         {
             s: [_est_to_dict(t) for t in ts]

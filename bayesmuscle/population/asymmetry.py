@@ -37,7 +37,7 @@ from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
-from .._random import RNGLike, as_generator, labelled_seed
+from .._random import RNGLike, as_generator, base_seed, labelled_seed
 from ..errors import InputError
 from ..inference.sampling import Summary, summarize
 from .cohort import DATE_COLUMN, side_letter
@@ -258,7 +258,7 @@ def asymmetry(
             )
     pairs = _sides(conditions)
     sites = sorted({site for site, _ in pairs})
-    base = int(as_generator(rng).integers(2**62)) if not isinstance(rng, int) else rng
+    base = base_seed(rng)
     rows, skipped = [], []
     for site in sites:
         keys = dict(zip(SITE_KEYS, site, strict=True))

@@ -33,7 +33,7 @@ from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
-from .._random import RNGLike, as_generator, labelled_seed
+from .._random import RNGLike, as_generator, base_seed, labelled_seed
 from ..errors import InputError
 from ..inference.sampling import Summary, summarize
 from .hierarchical import (
@@ -543,7 +543,7 @@ def population_effects(
         for key, subject, _, r in sorted(_pair_quantity_rows(pairs), key=lambda t: t[2]):
             for q in pair_q:
                 add(key, subject, q, r, r)
-    base = int(as_generator(rng).integers(2**62)) if not isinstance(rng, int) else rng
+    base = base_seed(rng)
     rows, skipped = [], []
     for (key, q), rec in sorted(
         records.items(), key=lambda kv: (kv[0][0], quantities.index(kv[0][1]))

@@ -26,6 +26,7 @@ Nothing here imports the rest of the package.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -43,6 +44,7 @@ __all__ = [
     "flatten_summaries",
     "rename_variables",
     "summary_columns",
+    "summary_frame",
     "variable_spellings",
 ]
 
@@ -145,3 +147,28 @@ def flatten_summaries(
         for stat, v in zip(SUMMARY_STATS, values, strict=True):
             row[f"{prefix}_{stat}"] = missing if v is None else float(v)
     return row
+
+
+def summary_frame(summaries: Mapping[str, Any]) -> Any:
+    """A result's summaries as a table, one row per quantity.
+
+    Parameters
+    ----------
+    summaries : mapping of str to Summary
+        ``Summary`` objects or JSON summaries by quantity (``None`` for a quantity
+        without one gives a row of NaN).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Index ``quantity``; columns ``mean``, ``sd``, ``hdi95_low``, ``hdi95_high``
+        (:data:`SUMMARY_STATS`), in the quantities' units.
+    """
+    import pandas as pd
+
+    rows = [
+        [math.nan if v is None else float(v) for v in (_stats(s) or (None,) * 4)]
+        for s in summaries.values()
+    ]
+    index = pd.Index(list(summaries), name="quantity")
+    return pd.DataFrame(rows, index=index, columns=list(SUMMARY_STATS), dtype=float)

@@ -50,6 +50,7 @@ from .hill import (
     simulate_isometric,
     step_excitation,
 )
+from .io import load_fatigue_result, save_fatigue_result
 from .posterior import (
     FatiguePrior,
     FatigueResult,
@@ -106,11 +107,13 @@ __all__ = [
     "endurance_time_s",
     "fit_fatigue",
     "fit_protocol_manifest",
+    "load_fatigue_result",
     "plot_fatigue_fit",
     "probe_pi_t",
     "read_endurance",
     "read_probe_manifest",
     "read_series",
+    "save_fatigue_result",
     "simulate_capacity",
     "simulate_endurance_trials",
     "simulate_isometric",

@@ -17,7 +17,9 @@ dimensionless time, with the state :math:`(q, q', n, \ln T_*, c)` and ``n`` and
   :func:`log_likelihood`, :func:`fit_noise` and :func:`filter_tap`;
 * :mod:`~bayesmuscle.filtering.reference` -- the same filter with plain filterpy
   objects (:func:`reference_filterpy`), the oracle of the tests;
-* :mod:`~bayesmuscle.filtering.plot` -- :func:`plot_filter`.
+* :mod:`~bayesmuscle.filtering.plot` -- :func:`plot_filter`;
+* :mod:`~bayesmuscle.filtering.io` -- :func:`save_filter_result` and
+  :func:`load_filter_result` (netCDF).
 
 ``bayesmuscle.ukf`` re-exports the same names.
 """
@@ -31,6 +33,7 @@ from .api import (
     log_likelihood,
     prepare_recording,
 )
+from .io import load_filter_result, save_filter_result
 from .plot import plot_filter
 from .reference import reference_filterpy
 from .types import (
@@ -62,8 +65,10 @@ __all__ = [
     "filter_tap",
     "fit_noise",
     "initial_state",
+    "load_filter_result",
     "log_likelihood",
     "plot_filter",
     "prepare_recording",
     "reference_filterpy",
+    "save_filter_result",
 ]

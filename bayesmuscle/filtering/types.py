@@ -272,6 +272,24 @@ class Tracks(NamedTuple):
     offset_m_s2: NDArray[np.float64]
     offset_sd_m_s2: NDArray[np.float64]
 
+    def to_frame(self, time_s: NDArray[np.float64] | None = None):
+        """The tracks as a table, one row per sample, one column per attribute.
+
+        Parameters
+        ----------
+        time_s : numpy.ndarray, optional
+            The samples' times [s] (:attr:`FilterResult.time_s`), the first column
+            when given.
+
+        Returns
+        -------
+        pandas.DataFrame
+        """
+        import pandas as pd
+
+        cols = {"time_s": time_s} if time_s is not None else {}
+        return pd.DataFrame(cols | {k: np.asarray(v) for k, v in self._asdict().items()})
+
 
 class FilterResult(NamedTuple):
     r"""What :func:`filter_tap` returns.
@@ -333,6 +351,25 @@ class FilterResult(NamedTuple):
     diverged: bool
     reason: str
     notes: tuple[str, ...] = ()
+
+    def summary(self):
+        """The smoothed estimates at :attr:`summary_index` as a table.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Rows ``n``, ``beta`` (dimensionless) and ``f_hz`` [Hz] (index
+            ``quantity``); columns ``mean`` and ``sd``.
+        """
+        import pandas as pd
+
+        rows = {k: getattr(self, k) for k in ("n", "beta", "f_hz")}
+        index = pd.Index(list(rows), name="quantity")
+        return pd.DataFrame([tuple(e) for e in rows.values()], index=index, columns=["mean", "sd"])
+
+    def to_frame(self):
+        """The smoothed tracks with their times, one row per sample (:meth:`Tracks.to_frame`)."""
+        return self.smoothed.to_frame(self.time_s)
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON summary ``{"n", "beta", "f_hz", "nis_mean", "diverged"}``.

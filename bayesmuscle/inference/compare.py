@@ -51,6 +51,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._random import RNGLike, as_generator
 from ..errors import InputError
+from ..vocabulary import flatten_summaries
 from .sampling import Summary, arviz, summarize
 
 __all__ = ["CALIBRATED_DRAWS", "Change", "calibrated_change", "change_probability"]
@@ -112,6 +113,38 @@ class Change(NamedTuple):
     exceeds_mdc95: bool | None = None
     true_from: Summary | None = None
     true_to: Summary | None = None
+
+    def to_row(self) -> dict[str, Any]:
+        """The change as one flat table row (``Comparison.to_frame`` of the store).
+
+        ``threshold``, ``p_change``, ``p_increase``, ``p_decrease``, their
+        ``mcse_*``, the summaries ``ratio``, ``from``, ``to``, ``change``, ``true_from``,
+        ``true_to``, ``mdc95`` (four columns each, NaN where absent), ``n_from``,
+        ``n_to``, ``fraction_nonpositive_from`` and ``exceeds_mdc95``.
+        """
+        summaries = {
+            "ratio": self.ratio,
+            "from": self.from_summary,
+            "to": self.to_summary,
+            "change": self.change,
+            "true_from": self.true_from,
+            "true_to": self.true_to,
+            "mdc95": self.mdc95,
+        }
+        return {
+            "threshold": self.threshold,
+            "p_change": self.p_change,
+            "p_increase": self.p_increase,
+            "p_decrease": self.p_decrease,
+            "mcse_change": self.mcse_change,
+            "mcse_increase": self.mcse_increase,
+            "mcse_decrease": self.mcse_decrease,
+            **flatten_summaries(summaries, tuple(summaries), missing=math.nan),
+            "n_from": self.n_from,
+            "n_to": self.n_to,
+            "fraction_nonpositive_from": self.fraction_nonpositive_from,
+            "exceeds_mdc95": self.exceeds_mdc95,
+        }
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly dict (summaries as ``{"mean", "sd", "hdi95"}``).

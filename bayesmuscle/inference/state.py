@@ -89,7 +89,7 @@ from ..recording import (
     read_tap_csv,
     tap_inputs,
 )
-from ..vocabulary import MULTISCAN_STATES, canonical_variable, rename_variables
+from ..vocabulary import MULTISCAN_STATES, canonical_variable, rename_variables, summary_frame
 from .sampling import (
     Diagnostics,
     SamplerConfig,
@@ -474,6 +474,10 @@ class StateResult(NamedTuple):
         """All posterior draws of a scalar quantity, flattened."""
         post = self.idata.posterior
         return np.asarray(post[canonical_variable(name)].values, dtype=float).ravel()
+
+    def summary(self):
+        """The posterior summaries as a table, one row per quantity (``pandas.DataFrame``)."""
+        return summary_frame(self.summaries)
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``bayesmuscle state --json`` (two-state models)."""

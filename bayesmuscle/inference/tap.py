@@ -133,6 +133,7 @@ from ..bounds import crb_damped_sinusoid
 from ..device import DEFAULT_PROBE_MASS_KG, DeviceParameters, device_parameters
 from ..errors import InputError
 from ..recording import Recording
+from ..vocabulary import summary_frame
 from .sampling import (
     Diagnostics,
     MCMCResult,
@@ -695,6 +696,20 @@ class TapResult(NamedTuple):
         """Summaries of the :data:`EXTRA_VARIABLES` the posterior holds."""
         post = self.idata.posterior
         return {k: summarize(np.asarray(post[k])) for k in EXTRA_VARIABLES if k in post}
+
+    def summary(self):
+        """The posterior summaries as a table (:func:`~bayesmuscle.vocabulary.summary_frame`).
+
+        Returns
+        -------
+        pandas.DataFrame
+            Rows ``beta``, ``n`` (dimensionless), ``f_hz`` [Hz], ``omega_n_rad_s``
+            [rad/s], ``alpha_per_s`` [1/s] and the further coordinates of the tap
+            model (:meth:`extra`); columns ``mean``, ``sd``, ``hdi95_low``,
+            ``hdi95_high``.
+        """
+        names = ("beta", "n", "f_hz", "omega_n_rad_s", "alpha_per_s")
+        return summary_frame({n: getattr(self, n) for n in names} | self.extra())
 
     def to_dict(self) -> dict[str, Any]:
         """The CLI's JSON object (without ``file``): device, SUMMARYs, diagnostics, model, QC."""

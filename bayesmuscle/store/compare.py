@@ -106,6 +106,22 @@ class Comparison(NamedTuple):
     loaded: str | None = None
     kind: str = "analysis"
 
+    def to_frame(self):
+        """The comparison as a table, one row per quantity (:meth:`Change.to_row`).
+
+        Returns
+        -------
+        pandas.DataFrame
+            Index ``quantity``; the columns of :meth:`Change.to_row` after
+            ``subject``, ``muscle``, ``side``, ``model``, ``from_session``,
+            ``to_session``, ``from_analysis``, ``to_analysis``.
+        """
+        import pandas as pd
+
+        key = {k: getattr(self, k) for k in self._fields[:8]}
+        rows = [key | c.to_row() for c in self.changes.values()]
+        return pd.DataFrame(rows, index=pd.Index(list(self.changes), name="quantity"))
+
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``bayesmuscle db compare --json``.
 

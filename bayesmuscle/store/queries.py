@@ -25,7 +25,7 @@ from ..errors import InputError
 from ..inference.sampling import Summary, load_netcdf
 from ..inference.state import StateResult, load_state_result
 from ..reliability.session import SessionValue
-from ..vocabulary import variable_spellings
+from ..vocabulary import RELAXED, TENSED, flatten_summaries, summary_columns, variable_spellings
 from .conditions import condition_values
 from .connection import PENDING_PREFIX, _open, pending_is_stale, posterior_file, posteriors_dir
 from .names import (
@@ -254,6 +254,30 @@ class HistoryRow(NamedTuple):
         }
 
 
+#: Columns of :meth:`History.to_frame`.
+_HISTORY_COLUMNS = (
+    "subject",
+    "muscle",
+    "side",
+    "session",
+    "notes",
+    "source",
+    "kind",
+    "analysis_id",
+    "model",
+    "seed",
+    "converged",
+    "n_taps_relaxed",
+    "n_taps_tensed",
+    *summary_columns("Pi_d"),
+    *summary_columns("Pi_T"),
+    "reference",
+    "loaded",
+    "measurement_id",
+    "operator",
+)
+
+
 class History(NamedTuple):
     """The sessions of one muscle, oldest first."""
 
@@ -261,6 +285,47 @@ class History(NamedTuple):
     muscle: str
     side: str | None
     rows: tuple[HistoryRow, ...]
+
+    def to_frame(self):
+        """The sessions as a table, one row per session, oldest first.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``subject``, ``muscle``, ``side``, ``session``, ``notes``,
+            ``source``, ``kind``, ``analysis_id``, ``model``, ``seed``,
+            ``converged``, ``n_taps_relaxed``, ``n_taps_tensed``, the ``Pi_d`` and
+            ``Pi_T`` summaries (``_mean``, ``_sd``, ``_hdi95_low``, ``_hdi95_high``;
+            dimensionless), ``reference``, ``loaded``, ``measurement_id`` and
+            ``operator``.
+        """
+        import pandas as pd
+
+        rows = []
+        for r in self.rows:
+            rows.append(
+                {
+                    "subject": self.subject,
+                    "muscle": self.muscle,
+                    "side": self.side,
+                    "session": r.session,
+                    "notes": r.notes,
+                    "source": r.source,
+                    "kind": r.kind,
+                    "analysis_id": r.analysis_id,
+                    "model": r.model,
+                    "seed": r.seed,
+                    "converged": r.converged,
+                    "n_taps_relaxed": r.n_taps.get(RELAXED, 0),
+                    "n_taps_tensed": r.n_taps.get(TENSED, 0),
+                    **flatten_summaries({"Pi_d": r.Pi_d, "Pi_T": r.Pi_T}, ("Pi_d", "Pi_T")),
+                    "reference": r.reference,
+                    "loaded": r.loaded,
+                    "measurement_id": r.measurement_id,
+                    "operator": r.operator,
+                }
+            )
+        return pd.DataFrame(rows, columns=list(_HISTORY_COLUMNS))
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``bayesmuscle db history --json``."""

@@ -284,6 +284,15 @@ def test_netcdf_round_trip(result, tmp_path):
         result.idata.log_likelihood["acceleration_m_s2"],
     )
     assert back.to_dict() == result.to_dict()
+    assert back.summary().equals(result.summary())
+
+
+def test_summary_is_a_table_of_the_summaries(result):
+    s = result.summary()
+    assert list(s.index)[:5] == ["beta", "n", "f_hz", "omega_n_rad_s", "alpha_per_s"]
+    assert list(s.columns) == ["mean", "sd", "hdi95_low", "hdi95_high"]
+    b = result.beta
+    assert tuple(s.loc["beta"]) == (b.mean, b.sd, b.hdi_low, b.hdi_high)
 
 
 def test_load_rejects_other_files(tmp_path):

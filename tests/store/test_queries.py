@@ -44,6 +44,11 @@ def test_history_and_export_contents(db, scans, tmp_path):
         "analysis_id",
         "converged",
     }
+    frame = hist.to_frame()
+    assert list(frame["session"]) == [r.session for r in hist.rows]
+    assert frame["Pi_T_mean"].tolist() == [r.Pi_T.mean for r in hist.rows]
+    assert frame["Pi_d_hdi95_high"].tolist() == [r.Pi_d.hdi_high for r in hist.rows]
+    assert (frame["n_taps_relaxed"] == 3).all() and (frame["side"] == "L").all()
     series = store.history_series(hist)
     assert series.time_s.tolist() == [0.0, 7 * 86400 - 36000, 14 * 86400]
     assert series.mean.tolist() == [r.Pi_T.mean for r in hist.rows]
@@ -75,6 +80,12 @@ def test_session_lookup_by_prefix(db, scans):
         db, "S01", "gastrocnemius", "2024-05-01 09:00", "2024-05-08", quantities=["Pi_T"]
     )
     assert (cmp_.from_session, cmp_.to_session) == ("2024-05-01T09:00:00", "2024-05-08T09:00:00")
+    frame = cmp_.to_frame()
+    change = cmp_.changes["Pi_T"]
+    assert list(frame.index) == ["Pi_T"] and frame.loc["Pi_T", "to_session"] == cmp_.to_session
+    assert frame.loc["Pi_T", "p_change"] == change.p_change
+    assert frame.loc["Pi_T", "ratio_hdi95_low"] == change.ratio.hdi_low
+    assert frame.loc["Pi_T", "from_mean"] == change.from_summary.mean
     for a, b, message in [
         ("2024-05-01", "2024-05-08", "matches 2 sessions"),
         ("2024-06", "2024-05-08", "no session of this muscle matches"),

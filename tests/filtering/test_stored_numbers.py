@@ -21,9 +21,10 @@ from bayesmuscle import ukf
 from bayesmuscle.model import ModeParameters
 from bayesmuscle.simulate import simulate_tap
 
-#: The same float operations in the same order give the same numbers; 1e-12
-#: leaves room only for a different libm (the stored run printed 17 digits).
-RTOL_STORED = 1e-12
+#: The same float operations give the same numbers up to the summation order of
+#: BLAS and libm (seen: 6e-12 relative on another build); 1e-9 leaves room for that
+#: and still fails on any change of the algorithm (those move the 4th-6th digit).
+RTOL_STORED = 1e-9
 #: Samples at which the tracks are stored.
 IDX = (0, 1, 2, 5, 50, 300, 700, 1100, -1)
 REFERENCE = json.loads((Path(__file__).parent / "filter_tap_reference.json").read_text())

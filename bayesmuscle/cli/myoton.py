@@ -123,17 +123,22 @@ def register(sub: argparse._SubParsersAction) -> None:
         "with one tap) is said on stderr.",
         epilog=example(
             "bayesmuscle myoton data/myoton_export_anon.csv --pair-by pattern "
-            "--reference Prone --loaded Sit. --subject S01 --json"
+            "--reference Prone --loaded Sit. --subject S01 --json\n"
+            "bayesmuscle myoton data/myoton_export_anon.csv --reference Prone --loaded Sit. "
+            "--population --device-only --plot overview.png\n"
+            "bayesmuscle myoton data/myoton_export_anon.csv --pair-by side --band 10"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("export", metavar="EXPORT.csv", help="the device's per-tap export")
     p.add_argument(
         "--pair-by",
-        choices=("state", "pattern"),
+        choices=("state", "pattern", "side"),
         default=None,
         help="pair conditions by State or by Pattern (default: by State when the export "
-        "has more than one)",
+        "has more than one); side: Left against Right of the same subject, site and date "
+        "(the symmetry index per subject and in the cohort, each subject flagged against "
+        "--band)",
     )
     p.add_argument("--reference", help="reference State, or Pattern text (e.g. Prone)")
     p.add_argument("--loaded", help="loaded State, or the Pattern text replacing it (e.g. Sit.)")
@@ -172,6 +177,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="only the device's own quantities per condition (closed form, fast): no "
         "decrement/frequency posteriors and no pairs",
     )
+    from . import population  # the study options (--population, --covariates, ...)
+
+    population.add_options(p)
     add_seed(p)
     add_json(p)
     p.set_defaults(func=run)
@@ -195,6 +203,13 @@ def _csv_paths(prefix: str) -> tuple[Path, Path]:
 def run(args: argparse.Namespace) -> int:
     """Analyse the export and print the tables."""
     args.workers = check_workers(args.workers)
+    if args.population or args.pair_by == "side":
+        from .population import run_myoton
+
+        return run_myoton(args)
+    from .population import refuse_study_options
+
+    refuse_study_options(args)
     if args.device_only and (args.pair_by or args.reference or args.loaded):
         raise InputError(
             "--device-only",

@@ -51,7 +51,10 @@ __all__ = [
     "GROUP_KEYS",
     "PopulationEffects",
     "PopulationRow",
+    "condition_levels",
     "condition_summaries",
+    "guess_pair_by",
+    "pairing_error",
     "population_effects",
     "side_letter",
     "subject_info",
@@ -357,6 +360,70 @@ def _subject_effect(q: str, ref, load) -> tuple[float, float, float, float]:
     return m - meta.null, s, *log
 
 
+def _close_hint(value: str, known: Sequence[str]) -> str:
+    """`` (did you mean 'X'?)`` for the closest known text (case ignored first)."""
+    import difflib
+
+    lower = {k.lower(): k for k in known}
+    hit = lower.get(value.lower())
+    if hit is None:
+        words = sorted({w for k in known for w in k.split()})
+        close = difflib.get_close_matches(value, [*known, *words], n=1, cutoff=0.5)
+        hit = close[0] if close else None
+    return f" (did you mean {hit!r}?)" if hit else ""
+
+
+def guess_pair_by(table, reference: str) -> Literal["state", "pattern"]:
+    """How to pair when the user did not say: by State if ``reference`` is one, else by Pattern.
+
+    ``table`` is a taps or conditions table with ``state`` and ``pattern`` columns.
+    Falls back to ``"state"`` (whose error then lists the States) when no Pattern
+    contains ``reference`` either and the table has several States.
+    """
+    states = {str(v) for v in table["state"].fillna("")} if "state" in table else set()
+    if reference in states:
+        return "state"
+    patterns = {str(v) for v in table["pattern"].fillna("")} if "pattern" in table else set()
+    if any(reference and reference in p for p in patterns) or len(states) <= 1:
+        return "pattern"  # with one State only, only Patterns can be paired
+    return "state"
+
+
+def pairing_error(conditions, pair_by: str, reference: str, loaded: str) -> InputError:
+    """The error for a reference -> loaded pairing that matches no pair, with a hint.
+
+    Names the closest State or Pattern text of the table (``did you mean``), and
+    lists what the table has.
+    """
+    col = "State" if pair_by == "state" else "Pattern"
+    values = (
+        sorted({str(v) for v in conditions[pair_by].fillna("")} - {""})
+        if pair_by in conditions
+        else []
+    )
+    more = f" and {len(values) - 8} more" if len(values) > 8 else ""
+    listed = (", ".join(repr(v) for v in values[:8]) + more) or "none"
+    has_ref = reference in values if pair_by == "state" else any(reference in v for v in values)
+    if not has_ref:
+        how = "" if pair_by == "state" else " containing"
+        problem = f"no {col}{how} {reference!r}{_close_hint(reference, values)}"
+    else:
+        want = loaded
+        if pair_by == "pattern":
+            ref = next(v for v in values if reference in v)
+            want = ref.replace(reference, loaded)
+        problem = (
+            f"no {col} {want!r} to pair with the reference {reference!r} "
+            f"(same subject, site and date){_close_hint(want, values)}"
+        )
+    return InputError(
+        f"pairing by {pair_by} ({reference!r} -> {loaded!r})",
+        f"{problem}; the {col}s: {listed}",
+        "give --reference and --loaded exactly as the export writes them (case and "
+        "punctuation count), or --pair-by state/pattern",
+    )
+
+
 # ---------------------------------------------------------------------------
 # covariates
 # ---------------------------------------------------------------------------
@@ -536,7 +603,10 @@ def population_effects(
     cond_q = [q for q in quantities if quantity(q).kind == "condition"]
     pair_q = [q for q in quantities if quantity(q).kind == "pair"]
     if cond_q:
-        for key, subject, _, r, lo in _condition_pairs(conditions, pair_by, reference, loaded):
+        matched = _condition_pairs(conditions, pair_by, reference, loaded)
+        if not matched:
+            raise pairing_error(conditions, pair_by, reference, loaded)
+        for key, subject, _, r, lo in matched:
             for q in cond_q:
                 add(key, subject, q, r, lo)
     if pair_q:
@@ -625,3 +695,62 @@ def population_effects(
             )
         )
     return PopulationEffects(tuple(rows), tuple(skipped))
+
+
+def condition_levels(conditions, row: PopulationRow, rng: RNGLike = 0) -> dict[str, np.ndarray]:
+    """Posterior draws of the population mean of each condition of a row.
+
+    The reference and the loaded condition of the row's site pair, each over the
+    row's subjects (their first date): the same hierarchical model
+    (:func:`~bayesmuscle.population.hierarchical.fit_population`) of the subjects'
+    condition values, fed by each value's posterior mean and sd. For the densities
+    of :func:`~bayesmuscle.population.figures.plot_condition_densities`.
+
+    Parameters
+    ----------
+    conditions : pandas.DataFrame
+        As for :func:`population_effects`.
+    row : PopulationRow
+        A row of a condition quantity.
+    rng : numpy.random.Generator, int or None
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        ``{condition label: draws}``, reference first; empty for a pair quantity or
+        too few subjects.
+    """
+    q = row.quantity
+    if quantity(q).kind != "condition":
+        return {}
+    mean_col, sd_col = posterior_columns(q)
+    df = conditions.copy()
+    for col in ("object", "location", "side", "state", "pattern", "subject"):
+        df[col] = df[col].fillna("").astype(str) if col in df else ""
+    if DATE_COLUMN not in df:
+        df[DATE_COLUMN] = ""
+    df[DATE_COLUMN] = df[DATE_COLUMN].fillna("").astype(str)
+    k = row.keys
+    site = (
+        (df["object"] == k["object"])
+        & (df["location"] == k["location"])
+        & (df["side"] == k["side"])
+    )
+    gen = as_generator(rng)
+    out: dict[str, np.ndarray] = {}
+    subjects = set(row.change.subjects)
+    for which in ("reference", "loaded"):
+        state, pattern = k[f"{which}_state"], k[f"{which}_pattern"]
+        part = df[site & (df["state"] == state) & (df["pattern"] == pattern)]
+        part = part[part["subject"].isin(subjects)].sort_values(DATE_COLUMN)
+        part = part.drop_duplicates("subject")
+        y = part[mean_col].to_numpy(dtype=float)
+        s = part[sd_col].to_numpy(dtype=float)
+        ok = np.isfinite(y) & np.isfinite(s)
+        if ok.sum() < MIN_SUBJECTS:
+            return {}
+        fit = fit_population(
+            y[ok], s[ok], subjects=list(part["subject"][ok]), n_draws=4000, rng=gen
+        )
+        out[pattern or state] = np.asarray(fit.mean)
+    return out

@@ -39,6 +39,7 @@ COMMANDS = (
     "reliability",
     "db",
     "batch",
+    "report",
 )
 
 #: One-line help of each subcommand, listed by ``bayesmuscle --help`` without
@@ -55,6 +56,7 @@ HELP = {
     "reliability": "reliability of repeated sessions: ICC(2,1), ICC(3,1), SEM, MDC95 per site",
     "db": "the store: keep taps and analyses of sessions, history, export, change",
     "batch": "analyse a cohort manifest (many muscles) in parallel, resumably",
+    "report": "one self-contained HTML page of a subject: history, changes vs MDC, device",
 }
 
 #: Exit statuses.

@@ -13,6 +13,9 @@ Subcommands (see :mod:`bayesmuscle.store` for the store itself)::
         [--threshold 0.1] [--quantity F_hz|S_n_per_m|D|R_ms|C|Pi_T|Pi_d|both] [--model M]
         [--source taps|device] [--mdc95 X] [--no-calibration] [--seed N] [--json]
     bayesmuscle db check --db PATH [--json]
+    bayesmuscle db population --db PATH (--reference R --loaded L | --pair-by side)
+        [--subject S...] [--quantities Q...] [--tails normal|student] [--band PERCENT]
+        [--plot OUT.png] [--figures DIR] [--seed N] [--json]
 
 ``add`` stores the taps and analyses all relaxed and tensed taps of the session and
 muscle; with fewer than 2 taps of a state (e.g. relaxed only) the taps are stored,
@@ -124,6 +127,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     _register_compare(dbsub)
     _register_fatigue(dbsub)
     _register_check(dbsub)
+    from . import db_population  # population effects from the store
+
+    db_population.register(dbsub)
 
 
 def _add_db(p: argparse.ArgumentParser) -> None:

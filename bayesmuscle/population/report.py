@@ -44,6 +44,7 @@ __all__ = [
     "SiteReport",
     "SubjectReport",
     "describe_change",
+    "fatigue_curve",
     "render_report",
     "write_report",
     "write_report_xlsx",
@@ -148,6 +149,45 @@ class SubjectReport(NamedTuple):
     sites: Sequence[SiteReport]
     notes: Sequence[str] = ()
     source: str = ""
+
+
+def fatigue_curve(result, series) -> FatigueCurve:
+    r"""The report's :class:`FatigueCurve` of a fitted fatigue model.
+
+    Parameters
+    ----------
+    result : bayesmuscle.fatigue.posterior.FatigueResult
+        Its posterior holds the capacity :math:`c(t)` on ``time_grid_s`` and
+        :math:`\Pi_{T,max}`; the curve is :math:`\Pi_{T,max}\,c(t)`, summarised by
+        its posterior mean and the pointwise 95 % HDI.
+    series : HistorySeries
+        The sessions it was fitted to (``time_s``, ``mean``, ``sd``;
+        :func:`bayesmuscle.store.history_series`).
+
+    Returns
+    -------
+    FatigueCurve
+    """
+    from ..inference.sampling import summarize
+
+    post = result.idata.posterior
+    grid = np.asarray(post["time_grid_s"].values, dtype=float)
+    c = np.asarray(post["c"].values, dtype=float).reshape(-1, grid.size)
+    curve = np.asarray(post["Pi_T_max"].values, dtype=float).ravel()[:, None] * c
+    bands = np.array(
+        [(s.hdi_low, s.hdi_high) for s in (summarize(curve[:, j]) for j in range(grid.size))]
+    )
+    return FatigueCurve(
+        "Pi_T",
+        grid,
+        curve.mean(axis=0),
+        bands[:, 0],
+        bands[:, 1],
+        np.asarray(series.time_s, dtype=float),
+        np.asarray(series.mean, dtype=float),
+        np.asarray(series.sd, dtype=float),
+        dict(result.summaries),
+    )
 
 
 # ---------------------------------------------------------------------------

@@ -267,3 +267,171 @@ def test_parser_constants_match_the_analysis():
         quantities.PAIR_QUANTITIES
     )
     assert cli_pop.COND_QUANTITIES == quantities.CONDITION_QUANTITIES
+
+
+# ---------------------------------------------------------------------------
+# from the store: db population and the report
+# ---------------------------------------------------------------------------
+
+NS = "{http://www.w3.org/1999/xhtml}"
+
+
+@pytest.fixture(scope="module")
+def stored(tmp_path_factory):
+    """A store with two visits (19 and 26 March) of 8 subjects, device conditions only."""
+    folder = tmp_path_factory.mktemp("store")
+    db = folder / "s.sqlite"
+    assert _run(["db", "init", db])[0] == 0
+    for k, day in enumerate(("19/03/2026", "26/03/2026")):
+        path = folder / f"visit{k}.csv"
+        simulate_cohort_export(path, 8, date=day, rng=20 + k)
+        code, _, err = _run(["myoton", path, "--device-only", "--db", db])
+        assert code == 0, err
+    return db
+
+
+def test_db_population_from_the_store(stored, tmp_path):
+    code, out, err = _run(
+        [
+            "db",
+            "population",
+            "--db",
+            stored,
+            "--reference",
+            "Prone",
+            "--loaded",
+            "Sit.",
+            "--quantities",
+            "F_hz",
+            "D",
+            "--plot",
+            tmp_path / "o.png",
+            "--json",
+        ]
+    )
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["n_conditions"] == 2 * 8 * 4
+    rows = d["population"]
+    assert {(r["side"], r["quantity"]) for r in rows} == {
+        (s, q) for s in ("Left", "Right") for q in ("F_hz", "D")
+    }
+    for r in rows:
+        assert r["n_subjects"] == 8
+        assert set(r["mean_change"]) == SUMMARY_KEYS
+        assert any("first date used" in n for n in r["notes"])
+    assert (tmp_path / "o.png").stat().st_size > 1000
+
+
+def test_db_population_matches_myoton_on_the_same_visit(stored, tmp_path):
+    """The first visit's population effect is the same from the store and the export."""
+    path = tmp_path / "v.csv"
+    simulate_cohort_export(path, 8, date="19/03/2026", rng=20)
+    argv = ["--reference", "Prone", "--loaded", "Sit.", "--quantities", "F_hz", "--json"]
+    code, out, err = _run(["db", "population", "--db", stored, *argv])
+    assert code == 0, err
+    code2, out2, err2 = _run(["myoton", path, "--population", "--device-only", *argv])
+    assert code2 == 0, err2
+    a = {r["side"]: r for r in json.loads(out)["population"]}
+    b = {r["side"]: r for r in json.loads(out2)["population"]}
+    for side in ("Left", "Right"):
+        assert a[side]["classical"]["mean"] == pytest.approx(b[side]["classical"]["mean"])
+        assert a[side]["mean_change"]["mean"] == pytest.approx(
+            b[side]["mean_change"]["mean"], abs=0.05 * b[side]["mean_change"]["sd"]
+        )
+
+
+def test_db_population_side_and_errors(stored):
+    code, out, err = _run(
+        ["db", "population", "--db", stored, "--pair-by", "side", "--quantities", "F_hz"]
+    )
+    assert code == 0, err
+    assert "Asymmetry" in out
+    code, _, err = _run(["db", "population", "--db", stored, "--reference", "Prone"])
+    assert code == 2
+    assert "--loaded" in err
+    code, out, _ = _run(
+        ["db", "population", "--db", stored, "--reference", "Prone", "--loaded", "Sat", "--json"]
+    )
+    assert code == 2
+    assert "did you mean 'F. TLB Sit. L2-3'" in json.loads(out)["error"]["problem"]
+    code, _, err = _run(
+        [
+            "db",
+            "population",
+            "--db",
+            stored,
+            "--reference",
+            "Prone",
+            "--loaded",
+            "Sit.",
+            "--subject",
+            "S99",
+        ]
+    )
+    assert code == 2
+    assert "S99" in err
+
+
+def test_report_html_is_strict_html5_with_figures_and_tables(stored, tmp_path):
+    html5lib = pytest.importorskip("html5lib")
+    out_html, out_xlsx = tmp_path / "S01.html", tmp_path / "S01.xlsx"
+    code, out, err = _run(
+        [
+            "report",
+            "--db",
+            stored,
+            "--subject",
+            "S01",
+            "--out",
+            out_html,
+            "--xlsx",
+            out_xlsx,
+            "--json",
+        ]
+    )
+    assert code == 0, err
+    d = json.loads(out)
+    assert len(d["sites"]) == 4  # prone and sitting, both sides
+    assert any("since 19 March 2026" in c["sentence"] for c in d["changes"])
+    assert all("MDC" in c["sentence"] for c in d["changes"])
+    text = out_html.read_text(encoding="utf-8")
+    doc = html5lib.HTMLParser(strict=True).parse(text)  # raises on any parse error
+    imgs = doc.findall(f".//{NS}img")
+    assert len(imgs) >= 4  # one history figure per site
+    assert all(i.get("src").startswith("data:image/png;base64,") for i in imgs)
+    captions = [t.find(f"{NS}caption").text for t in doc.findall(f".//{NS}table")]
+    assert "Latest changes" in captions
+    assert any(c.startswith("Device parameters") for c in captions)
+    assert any(c.startswith("History of F") for c in captions)
+    assert "http://" not in text.replace("http://www.w3.org", "")  # self-contained
+    assert out_xlsx.stat().st_size > 1000
+
+
+def test_report_errors(stored, tmp_path):
+    code, _, err = _run(
+        ["report", "--db", stored, "--subject", "S1", "--out", tmp_path / "r.html"]
+    )
+    assert code == 2
+    assert "S01" in err  # the close match
+    code, _, err = _run(
+        ["report", "--db", stored, "--subject", "S01", "--out", tmp_path / "r.pdf"]
+    )
+    assert code == 2
+    assert "--out" in err
+    code, _, err = _run(
+        [
+            "report",
+            "--db",
+            stored,
+            "--subject",
+            "S01",
+            "--out",
+            tmp_path / "r.html",
+            "--activation",
+            "1",
+            "0",
+        ]
+    )
+    assert code == 2
+    assert "--fatigue-muscle" in err

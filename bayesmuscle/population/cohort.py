@@ -210,8 +210,20 @@ class PopulationRow(NamedTuple):
     checks: dict
 
     def ratio_summary(self) -> Summary | None:
-        """Population ratio loaded/reference, ``exp`` of the mean log ratio (95 % HDI)."""
-        return None if self.log_ratio is None else summarize(np.exp(self.log_ratio.mean))
+        r"""Population ratio loaded/reference: the geometric-mean ratio :math:`e^{\mu}`.
+
+        :math:`\mu` is the population mean log ratio. Summarised on the log scale and
+        transformed back, so that a few subjects (whose :math:`\mu` has heavy
+        :math:`t_{n-2}` tails, where :math:`E[e^{\mu}]` does not exist) still give
+        sensible numbers: ``mean`` :math:`e^{E[\mu]}` (the posterior median for a
+        symmetric posterior of :math:`\mu`), ``sd`` :math:`e^{E[\mu]} \mathrm{sd}(\mu)`
+        (delta method), the interval :math:`e^{\mathrm{HDI}_{95}(\mu)}`.
+        """
+        if self.log_ratio is None:
+            return None
+        s = summarize(self.log_ratio.mean)
+        center = math.exp(s.mean)
+        return Summary(center, center * s.sd, math.exp(s.hdi_low), math.exp(s.hdi_high))
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON row of the ``"population"`` list."""

@@ -283,3 +283,16 @@ def test_bundled_export_summaries_and_subjects():
     assert info.loc["S02", "bmi"] == pytest.approx(22.6)
     assert set(info["dominant_side"]) <= {"L", "R"}
     assert set(info["gender"]) == {"Female", "Male"}
+
+
+def test_ratio_of_a_few_subjects_stays_finite():
+    """With 4 subjects the mean log ratio has t_2 tails; the ratio is e^E[mu], not E[e^mu]."""
+    cond, _ = _cohort(n=4, change=6.0, tau=6.0, rng=8)
+    eff = population_effects(cond, reference="Prone", loaded="Sit.", quantities=["F_hz"], rng=2)
+    for row in eff.rows:
+        r = row.ratio_summary()
+        mu = row.log_ratio.mean_summary()
+        assert r.mean == pytest.approx(math.exp(mu.mean))
+        assert r.hdi_low == pytest.approx(math.exp(mu.hdi_low))
+        assert r.hdi_low < r.mean < r.hdi_high < 10.0
+        assert math.isfinite(r.sd)

@@ -290,6 +290,8 @@ def plot_cohort_overview(
     for ax in axes[len(qs) :]:
         ax.set_visible(False)
     axes[0].set_yticks(range(len(sites), 0, -1), sites, fontsize="x-small")
+    for ax in axes:  # the shared ticks are labelled on every row's first panel
+        ax.tick_params(axis="y", labelsize="x-small")
     axes[0].plot([], [], "o", color=_POP_COLOR, label=f"population mean ({BAND_LABEL})")
     axes[0].plot([], [], "D", color="k", label="classical paired t (95 % CI)")
     fig.legend(loc="outside lower center", ncols=2, fontsize="x-small")

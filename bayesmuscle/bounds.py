@@ -1,4 +1,4 @@
-r"""Cramér–Rao bounds for a damped sinusoid in white noise (PHYSICS.md section 5).
+r"""Cramér–Rao bounds for a damped sinusoid in white noise (docs/physics.md section 5).
 
 For :math:`a(t) = A e^{-\alpha t}\cos(\omega t + \phi) + c` sampled at times
 ``t_k`` in white Gaussian noise of standard deviation ``sigma``, the Fisher

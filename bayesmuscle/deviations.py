@@ -1,7 +1,7 @@
 r"""Deviations from the one-mode model that real taps show, for the simulator.
 
 The toolkit's base model is one damped sinusoid in white noise. Real myotonometry
-deviates from it in five ways (PHYSICS.md section 7), each described here by its
+deviates from it in five ways (docs/physics.md section 7), each described here by its
 physical parameters so that the truth of a simulated muscle stays the paper's
 :math:`\Pi_d = d / (2\sqrt{Mk})` and :math:`\Pi_T = K_T / k`:
 

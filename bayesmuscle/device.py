@@ -1,7 +1,7 @@
 """Device-style parameters of one tap: what a myotonometer reports (F, S, D, R, C).
 
 Definitions follow the MyotonPRO User Manual (Appendix 2, "The formulas and legend
-of the acceleration graph") and ``PHYSICS.md`` section 4:
+of the acceleration graph") and ``docs/physics.md`` section 4:
 
 * ``F = f_max`` [Hz], the peak of the spectrum (FFT) of the free oscillation
   (MyotonPRO); the Myoton-3 variant ``F = 1 / (t_3 - t_1)`` from the times of two

@@ -43,7 +43,7 @@ What is left out
     that matches no pair at all is an error naming the closest names in the file;
     so is an analysis with nothing left to analyse.
 
-Assumptions (PHYSICS.md section 4)
+Assumptions (docs/physics.md section 4)
     D is the one-period logarithmic decrement ``ln(a_1/a_3)`` (the paper's beta);
     F is the damped frequency of the free oscillation. The only per-tap uncertainty
     is the export's rounding (D to 0.01, F to 0.1 Hz); the rest of the device's

@@ -2,7 +2,7 @@ r"""The seed paper's muscle model: a fibre under tension on a visco-elastic laye
 
 A muscle is a flexible filament of effective length ``L_m`` fixed at both ends,
 under active contraction force ``T_n``, resting on a standard-linear-solid layer of
-depth ``H_m`` (``PHYSICS.md`` section 1, paper eqs. 2-17). Mode ``j`` of the
+depth ``H_m`` (``docs/physics.md`` section 1, paper eqs. 2-17). Mode ``j`` of the
 vibration equation (9)
 
 .. math:: M V_{tt} + d V_t + k V = T V_{zz}, \qquad V(t, 0) = V(t, L) = 0
@@ -81,7 +81,7 @@ def _scalar_or_array(arr: NDArray[np.float64]) -> float | NDArray[np.float64]:
 
 
 # ---------------------------------------------------------------------------
-# Measurement relations (PHYSICS.md section 2)
+# Measurement relations (docs/physics.md section 2)
 # ---------------------------------------------------------------------------
 
 
@@ -93,7 +93,7 @@ def n_from_beta(beta: ArrayLike, method: Method = "exact") -> float | NDArray[np
     beta : float or array_like
         Logarithmic decrement ``ln(A_k / A_{k+1})`` (dimensionless, > 0).
     method : {"exact", "paper"}
-        ``"exact"``: :math:`n = \beta / \sqrt{4\pi^2 + \beta^2}` (PHYSICS.md
+        ``"exact"``: :math:`n = \beta / \sqrt{4\pi^2 + \beta^2}` (docs/physics.md
         section 2; erratum E2 corrects the paper's eq. 15). ``"paper"``: the
         small-beta form :math:`n = \beta / (2\pi)` of eq. (16), valid for
         ``beta << 1`` only.
@@ -153,7 +153,7 @@ def complexes_from_decrements(
         against ``beta_0``.
     method : {"exact", "paper"}
         ``"exact"`` (default): :math:`\Pi_d = n_0`, :math:`\Pi_T = n_0^2/n^2 - 1`
-        with :math:`n = \beta/\sqrt{4\pi^2+\beta^2}` (PHYSICS.md section 2).
+        with :math:`n = \beta/\sqrt{4\pi^2+\beta^2}` (docs/physics.md section 2).
         ``"paper"``: eqs. (19), (20): :math:`\Pi_d = \beta_0/(2\pi)`,
         :math:`\Pi_T = \beta_0^2/\beta^2 - 1` (first order in beta, erratum E4).
 
@@ -206,7 +206,7 @@ def pi_t_from_frequencies(
     r"""Tension complex from damped frequencies and damping ratios of both states.
 
     Tension adds stiffness and leaves ``k`` and ``M`` unchanged, so
-    :math:`\omega_n^2 = \omega_0^2 (1 + \Pi_T)` and (PHYSICS.md section 2)
+    :math:`\omega_n^2 = \omega_0^2 (1 + \Pi_T)` and (docs/physics.md section 2)
 
     .. math:: 1 + \Pi_T = (f / f_0)^2 (1 - n_0^2) / (1 - n^2).
 
@@ -444,7 +444,7 @@ class MuscleState:
 
         All modes decay at the state's alpha; their natural frequencies are
         :math:`\omega_j = \omega_0 \sqrt{1 + j^2 \Pi_T}` (mode equation of
-        PHYSICS.md section 1 divided by ``M``, with ``Pi_T = 0`` when relaxed).
+        docs/physics.md section 1 divided by ``M``, with ``Pi_T = 0`` when relaxed).
         """
         _check_mode(j)
         base = self.tensed if tensed else self.relaxed

@@ -68,7 +68,7 @@ def plot_universal_curve(
     """The universal curve ``Pi_T(x)``, ``x = beta / beta_0`` (paper Fig. 8).
 
     Draws the paper's small-beta curve :math:`1/x^2 - 1` (eq. 20) and the exact
-    curves for the given relaxed decrements (PHYSICS.md section 2), which show how
+    curves for the given relaxed decrements (docs/physics.md section 2), which show how
     far the approximation is off for real relaxed muscle (``beta_0 ~ 1-1.6``).
 
     Parameters

@@ -15,7 +15,7 @@ Tap CSV
     FIFOs nobody writes to are refused before anything blocks.
 
 Device export
-    The per-tap CSV exported by MyotonPRO-style software (``PHYSICS.md`` section 4),
+    The per-tap CSV exported by MyotonPRO-style software (``docs/physics.md`` section 4),
     comma- or semicolon-separated, decimal point or decimal comma. Read by
     :func:`read_device_export` into a tidy :class:`pandas.DataFrame`.
 
@@ -997,7 +997,7 @@ MAX_DECREMENT = 3.0
 #: Admitted range of each numeric export column (open at 0). F and D: the tap path's
 #: ranges; S, R and C: wide physical bounds that catch unit and separator mistakes
 #: (a factor of 1000) without touching real data (relaxed adults: S 220-380 N/m,
-#: tendons up to about 1500 N/m, R 14-30 ms, C 1-2; PHYSICS.md section 4).
+#: tendons up to about 1500 N/m, R 14-30 ms, C 1-2; docs/physics.md section 4).
 EXPORT_RANGES: dict[str, tuple[float, float, str]] = {
     "Frequency": (MIN_FREQUENCY_HZ, MAX_FREQUENCY_HZ, "Hz"),
     "Decrement": (MIN_DECREMENT, MAX_DECREMENT, ""),

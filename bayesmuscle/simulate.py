@@ -2,7 +2,7 @@ r"""Simulated myotonometer taps: what the probe's accelerometer records.
 
 A tap is a half-sine force of duration ``tap_duration_s`` applied at the centre of
 the fibre; the probe records the acceleration there from the tap's onset. Each odd
-mode ``j`` of the paper's model (PHYSICS.md section 1) is driven equally by a
+mode ``j`` of the paper's model (docs/physics.md section 1) is driven equally by a
 point force at the centre (``sin(j pi / 2)^2 = 1``); even modes are not driven.
 Per unit effective mass ``M``, mode ``j`` obeys
 
@@ -25,7 +25,7 @@ that generates the half-sine, is propagated by matrix exponentials sample to sam
   :math:`\sqrt{q^2 + (\dot q/\omega_n)^2}` and ``A_ref`` its value at the end of
   the tap in the linear system.
 
-Deviations from the one-mode model (:mod:`bayesmuscle.deviations`, PHYSICS.md
+Deviations from the one-mode model (:mod:`bayesmuscle.deviations`, docs/physics.md
 section 7), each optional and off by default:
 
 * ``noise_ar1_rho``: AR(1) noise :math:`\varepsilon_k = \rho\varepsilon_{k-1} +

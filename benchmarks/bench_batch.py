@@ -1,4 +1,4 @@
-r"""Benchmark of cohort batches (issue 8): local processes against a Dask LocalCluster.
+r"""Benchmark of cohort batches: local processes against a Dask LocalCluster.
 
 Simulates ``--muscles`` muscles (default 200) with ``--taps-per-state`` relaxed and
 as many tensed taps each (default 8: 3,200 taps) once into a data folder with its

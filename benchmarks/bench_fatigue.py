@@ -1,15 +1,15 @@
-"""Benchmark of the fatigue posterior (issue 6): calibration, accuracy and speed.
+"""Benchmark of the fatigue posterior: calibration, accuracy and speed.
 
 Simulated protocols: parameters ``(Pi_T_max, c_inf, tau_F_s, tau_R_s, b0_s, b1)``
 drawn from the prior used for inference (``FatiguePrior()``, the general joint
 region; so the posterior is calibrated by construction if the sampler is right);
-the issue-6 protocol (``series.benchmark_protocol``: a 2-min maximal hold probed
+the benchmark protocol (``series.benchmark_protocol``: a 2-min maximal hold probed
 every 10 s, then rest to 15 min probed at growing spacing, 28 probes) with 5 %
 probe sd (``simulate_protocol``), and four endurance trials at 30/50/70/90 % MVC
 with 8 % log-normal scatter (``simulate_endurance_trials``). Each protocol is
 fitted by the default ``fit_fatigue`` (one process, one thread).
 
-Figures (targets of issue 6):
+Figures (and their targets):
 
 1. Coverage of the central (equal-tailed) 90 % posterior intervals of each of the
    six parameters (target 82-97 %); also of the 90 % HDI.

@@ -1,4 +1,4 @@
-"""Benchmark of the muscle-state posterior (issue 4).
+"""Benchmark of the muscle-state posterior.
 
 Simulated muscles: relaxed f_0 12-18 Hz, Pi_d 0.10-0.26, Pi_T 0.2-7 (uniform), 8 taps
 per state, SNR 20-45 dB (uniform per muscle), tap scatter 3 % in n and 1 % in omega_n,

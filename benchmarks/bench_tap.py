@@ -1,4 +1,4 @@
-r"""Benchmark of the one-tap posterior (issue 3): efficiency, calibration and speed.
+r"""Benchmark of the one-tap posterior: efficiency, calibration and speed.
 
 Simulated single taps: 15 ms tap, 3200 Hz, 0.4 s (1280 samples), f 12-40 Hz, beta
 0.3-1.6, offset ~ N(0, 0.2^2) m/s^2.
@@ -9,7 +9,7 @@ Simulated single taps: 15 ms tap, 3200 Hz, 0.4 s (1280 samples), f 12-40 Hz, bet
    mean square of each tap's own Cramér-Rao bound (``bounds.crb_for_recording``);
    the same for the device-style D and for f_hz. Target <= 1.1 (device 2-4).
    Also at the reference point beta = 1, f = 15 Hz (``--n-reference`` taps per
-   SNR), where PHYSICS.md section 5 quotes the device's 2-4 x CRB.
+   SNR), where docs/physics.md section 5 quotes the device's 2-4 x CRB.
 2. Calibration: ``--n-calibration`` taps with (beta, f) drawn from the prior used
    for inference (``TapPrior(beta=(0.3, 1.6), f_hz=(12, 40))``, log-uniform) and
    SNR uniform on [20, 40] dB; coverage of the central (equal-tailed) 50/90/95 %
@@ -82,7 +82,7 @@ OFFSET_SD_M_S2 = 0.2
 LEVELS = (0.50, 0.90, 0.95)
 N_RANK_DRAWS = 99
 FIGURES = Path(__file__).resolve().parent / "figures"
-#: The point where PHYSICS.md section 5 quotes the device's 2-4 x CRB (beta, f_hz).
+#: The point where docs/physics.md section 5 quotes the device's 2-4 x CRB (beta, f_hz).
 REFERENCE = (1.0, 15.0)
 
 

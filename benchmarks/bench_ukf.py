@@ -1,4 +1,4 @@
-"""Benchmark of the unscented Kalman filter (issue 5): accuracy, tracking, speed.
+"""Benchmark of the unscented Kalman filter: accuracy, tracking, speed.
 
 Usage::
 

@@ -40,7 +40,7 @@ def s04(export_df):
 def test_pairs_by_pattern_on_the_bundled_export(export_df):
     pairs = find_pairs(export_df, "pattern", "Prone", "Sit.")
     first_visit = [p for p in pairs if "(3)" not in p[0][5]]
-    assert len(first_visit) == 108  # 27 subjects x 2 sides x 2 levels (the count)
+    assert len(first_visit) == 108  # 27 subjects x 2 sides x 2 levels (the bundled export's count)
     for ref, load in pairs:
         assert ref[:4] == load[:4]
         assert load[5] == ref[5].replace("Prone", "Sit.")

@@ -253,7 +253,7 @@ RTOL_ROOT = 1e-9  # numpy.roots of a well-conditioned cubic
 
 
 def test_exact_layer_root_is_the_physics_cubic(tap_mode):
-    """The simulator's exact layer oscillates at the root of PHYSICS.md sec. 7's cubic."""
+    """The simulator's exact layer oscillates at the root of docs/physics.md sec. 7's cubic."""
     B = 0.3 / tap_mode.omega_n_rad_s
     rec = simulate_tap(tap_mode, layer_time_constant_s=B)
     # per unit physical mass m: M = 1 - c B^2, d = c B with the simulator's M = 1

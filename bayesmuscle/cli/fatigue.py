@@ -16,7 +16,7 @@ SUMMARY is ``{"mean": .., "sd": .., "hdi95": [low, high]}``. ``prior_only`` list
 parameters the data do not inform (without endurance trials ``b0_s`` and ``b1``: their
 summaries are then their priors), ``note`` says why.
 
-``bayesmuscle fatigue simulate --out DIR`` writes ``SERIES.csv`` (the issue-6
+``bayesmuscle fatigue simulate --out DIR`` writes ``SERIES.csv`` (the benchmark
 protocol: a 2-min maximal hold probed every 10 s, rest to 15 min), ``ENDURANCE.csv``
 and ``truth.json`` from given parameters; with ``--taps K`` also tap recordings of
 every probe and their ``MANIFEST.csv``.
@@ -149,7 +149,7 @@ def _register_simulate(actions: argparse._SubParsersAction) -> None:
         "simulate",
         help="write SERIES.csv and ENDURANCE.csv (and tap files) from given parameters",
         description=(
-            "Simulate the issue-6 protocol from given parameters: a maximal hold (default\n"
+            "Simulate the benchmark protocol from given parameters: a maximal hold (default\n"
             "2 min, probed every 10 s), then rest to 15 min probed at growing spacing,\n"
             "each probe measuring Pi_T_max c(t) with a relative error --probe-sd; and\n"
             "fresh endurance holds at --loads with log-normal scatter --scatter. Writes\n"

@@ -7,7 +7,7 @@
 * :mod:`~bayesmuscle.fatigue.hill` -- the isometric Hill-type muscle–tendon unit
   whose maximal isometric force is scaled by ``c`` (:func:`simulate_isometric`).
 * :mod:`~bayesmuscle.fatigue.series` -- SERIES.csv / ENDURANCE.csv readers and
-  writers and the issue-6 protocol simulators.
+  writers and the simulators of the benchmark protocol (a maximal hold, then rest).
 * :mod:`~bayesmuscle.fatigue.prior` -- the priors of the fatigue-curve parameters
   (:class:`FatiguePrior`) and the sampled space.
 * :mod:`~bayesmuscle.fatigue.probes` -- probes recorded as tap files: MANIFEST.csv,
@@ -19,7 +19,7 @@
 * :mod:`~bayesmuscle.fatigue.plot` -- the posterior predictive figure
   (:func:`plot_fatigue_fit`).
 
-See ``PHYSICS.md`` section 6 and issue 6.
+See ``docs/physics.md`` section 6.
 """
 
 from .capacity import (

@@ -3,7 +3,7 @@ r"""Fatigue laws: the capacity ``c(t)`` of a muscle to produce its fresh maximal
 The capacity ``c`` (dimensionless, in ``(0, 1]``, ``c = 1`` fresh) scales the
 contractile element's maximal isometric force (``hill.py``) and so the active
 tension ``T`` and the complex ``Pi_T`` a maximal-effort probe measures
-(``PHYSICS.md`` section 6, issue 6). It is driven by the *effort* ``u`` in
+(``docs/physics.md`` section 6). It is driven by the *effort* ``u`` in
 ``[0, 1]``: the demanded force as a fraction of the fresh maximal force, ``u = 1``
 a maximal effort, ``u = 0`` rest.
 
@@ -150,7 +150,7 @@ _U_LO, _U_HI = EXACT_LOAD_RANGE
 #: Endurance-time power model ``ET = b0_s * f**b1`` (ET in s, f the fraction of MVC),
 #: per joint region, ``(b0_s, b1)``: Frey-Law L.A., Avin K.G. (2010) "Endurance time
 #: is joint-specific: a modelling and meta-analysis investigation", Ergonomics
-#: 53(1):109-129 (194 studies); values as in ``PHYSICS.md`` section 6.
+#: 53(1):109-129 (194 studies); values as in ``docs/physics.md`` section 6.
 ENDURANCE_POWER_LAW: Mapping[str, tuple[float, float]] = MappingProxyType(
     {
         "general": (21.92, -1.98),
@@ -166,7 +166,7 @@ ENDURANCE_POWER_LAW: Mapping[str, tuple[float, float]] = MappingProxyType(
 #: Three-compartment model fatigue and recovery rates ``(F, R)`` [1/s] per joint:
 #: Frey-Law L.A., Looft J.M., Heitsman J. (2012) "A three-compartment muscle fatigue
 #: model accurately predicts joint-specific maximum endurance times for sustained
-#: isometric tasks", J Biomech 45(10):1803-1808; values as in ``PHYSICS.md`` section 6.
+#: isometric tasks", J Biomech 45(10):1803-1808; values as in ``docs/physics.md`` section 6.
 THREE_COMPARTMENT_FR: Mapping[str, tuple[float, float]] = MappingProxyType(
     {
         "ankle": (0.00589, 0.00058),
@@ -220,7 +220,7 @@ def _check_effort(u: NDArray[np.float64], name: str = "activation") -> None:
 
 @dataclass(frozen=True)
 class FatigueCurves:
-    r"""The three phenomenological inputs of the fatigue law (issue 6).
+    r"""The three phenomenological inputs of the fatigue law.
 
     Parameters
     ----------
@@ -616,8 +616,8 @@ def probe_pi_t(
 
     .. math:: \Pi_T(t_i) = \Pi_{T,max}\, c(t_i)
 
-    the observation link of issue 6: the probe's active tension is the fresh one
-    scaled by the capacity (``Pi_T`` is proportional to ``T``, ``PHYSICS.md``
+    the observation link of the fatigue model: the probe's active tension is the fresh one
+    scaled by the capacity (``Pi_T`` is proportional to ``T``, ``docs/physics.md``
     section 1). ``c`` from :func:`simulate_capacity`.
 
     Parameters

@@ -1,6 +1,6 @@
 r"""Hill-type muscle–tendon unit under isometric conditions, with fatigue.
 
-The unit (``PHYSICS.md`` section 6, issue 6) is a contractile element (CE) in
+The unit (``docs/physics.md`` section 6) is a contractile element (CE) in
 parallel with a passive elastic element (PE), both along pennated fibres, in series
 with an elastic tendon (SE). All forces are normalised by the CE's maximal
 isometric force ``F_max_n``, fibre lengths by the optimal fibre length ``l_opt_m``,

@@ -11,8 +11,8 @@ Parameters and the sampled space
     ``c_inf`` (asymptotic capacity under maximal effort, dimensionless), ``tau_F_s``
     and ``tau_R_s`` (fatigue and recovery time constants [s]), ``b0_s`` [s] and ``b1``
     (endurance function :math:`ET(u) = b_0 u^{b_1}`) of
-    :class:`~bayesmuscle.fatigue.capacity.FatigueCurves` (``PHYSICS.md`` section 6,
-    issue 6) are sampled as
+    :class:`~bayesmuscle.fatigue.capacity.FatigueCurves` (``docs/physics.md`` section 6)
+    are sampled as
 
     .. math:: \theta = (\ln\Pi_{T,max},\ c_\infty,\ \ln\tau_F,\ \ln\tau_R,\
               \ln b_0,\ b_1),

@@ -20,7 +20,8 @@ data rows, a wrong number of values, non-numeric, NaN or infinite values, time
 that decreases or repeats, ``Pi_T_sd <= 0``, activation outside ``[0, 1]``,
 relative load outside ``(0, 1)``, endurance ``<= 0``, and binary files.
 
-Simulators: :func:`simulate_protocol` (the benchmark protocol of issue 6) and
+Simulators: :func:`simulate_protocol` (the benchmark protocol: a 2-min maximal hold probed every 10 s, then rest to
+15 min) and
 :func:`simulate_endurance_trials`.
 """
 
@@ -81,7 +82,7 @@ REST_PROBE_OFFSETS_S = (
     780.0,
 )
 
-#: Relative loads of the four endurance trials of the issue-6 benchmark.
+#: Relative loads of the four endurance trials of the fatigue benchmark.
 BENCHMARK_ENDURANCE_LOADS = (0.3, 0.5, 0.7, 0.9)
 
 Where = Callable[[int], str]
@@ -415,7 +416,7 @@ def benchmark_protocol(
     hold_probe_interval_s: float = 10.0,
     rest_probe_offsets_s: Sequence[float] = REST_PROBE_OFFSETS_S,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Probe times and efforts of the issue-6 protocol, without measurements.
+    """Probe times and efforts of the benchmark protocol, without measurements.
 
     A maximal hold (``activation = 1``) from 0 to ``hold_s`` probed every
     ``hold_probe_interval_s`` (at 0 and at ``hold_s`` included), then rest
@@ -460,7 +461,7 @@ def simulate_protocol(
     rest_probe_offsets_s: Sequence[float] = REST_PROBE_OFFSETS_S,
     rng: RNGLike = None,
 ) -> ProbeSeries:
-    """Simulate the issue-6 benchmark protocol: a maximal hold, then rest, with probes.
+    """Simulate the benchmark protocol: a maximal hold, then rest, with probes.
 
     Schedule from :func:`benchmark_protocol`; the probe at ``t`` measures
     ``Pi_T_max * c(t)`` (:func:`~bayesmuscle.fatigue.capacity.probe_pi_t`) with

@@ -5,7 +5,7 @@ forward pass (:mod:`~bayesmuscle.filtering.forward`) evaluates it in scalar form
 the filterpy reference (:mod:`~bayesmuscle.filtering.reference`) in the array form
 below, and the tests check it against closed forms.
 
-State and model (``PHYSICS.md`` sections 1, 2)
+State and model (``docs/physics.md`` sections 1, 2)
 -----------------------------------------------
 The first mode obeys the paper's eq. (13) in dimensionless time
 :math:`\tau = t / T_*`,

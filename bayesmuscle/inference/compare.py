@@ -25,7 +25,7 @@ Calibrated change (:func:`calibrated_change`)
     A session's posterior describes that session's value :math:`\theta`, which
     differs from the muscle's *true underlying value* :math:`x` by the
     between-session variation :math:`\theta = x + \delta`, :math:`\delta \sim
-    N(0, \sigma_\delta^2)` (PHYSICS.md section 8: what reliability studies call
+    N(0, \sigma_\delta^2)` (docs/physics.md section 8: what reliability studies call
     SEM and MDC; :mod:`bayesmuscle.reliability.change` estimates
     :math:`\sigma_\delta^2` from repeated sessions or takes a published prior).
     With a flat prior on :math:`x`, its posterior in a session is the session's

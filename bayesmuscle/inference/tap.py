@@ -9,7 +9,7 @@ Window
     window, :math:`t_k = k\,\Delta`, ``k = 0 .. N-1``, :math:`\Delta = 1/f_s`
     (amplitudes and phase refer to that instant).
 
-Model (``PHYSICS.md`` sections 1 and 5)
+Model (``docs/physics.md`` sections 1 and 5)
     .. math::
 
         y_k = e^{-\alpha t_k}\,\bigl(b_1\cos\omega t_k + b_2 \sin\omega t_k\bigr)
@@ -71,7 +71,7 @@ Fast evaluation
 
 Priors on :math:`(\beta, f)` (:class:`TapPrior`)
     Independent, on the physiological box: ``beta`` in [0.1, 3] (relaxed muscle
-    has 1-1.6, contraction lowers it; ``PHYSICS.md`` section 4) and ``f_hz`` in
+    has 1-1.6, contraction lowers it; ``docs/physics.md`` section 4) and ``f_hz`` in
     [6, 60] Hz (the frequencies the analyses admit, :data:`~bayesmuscle.recording.
     MIN_FREQUENCY_HZ` to :data:`~bayesmuscle.recording.MAX_FREQUENCY_HZ`; devices
     report 12-40 Hz). Default shape log-uniform, :math:`p(\beta, f) \propto

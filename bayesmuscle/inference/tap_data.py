@@ -4,7 +4,7 @@ r"""The data and the prior of one tap: the window analysed and the box of ``(bet
 precomputes (the blocked layout of the samples for exact sums
 :math:`\sum_k y_k z^k`, sums of squares, the lag-1 product, the end samples);
 :class:`TapPrior` is the prior on the first mode's decrement and damped frequency
-(``PHYSICS.md`` sections 1 and 5). Both are shared by the one-mode posterior
+(``docs/physics.md`` sections 1 and 5). Both are shared by the one-mode posterior
 (:mod:`bayesmuscle.inference.tap`) and the tap model family
 (:mod:`bayesmuscle.inference.tap_family`).
 """

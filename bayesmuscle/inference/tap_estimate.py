@@ -255,7 +255,7 @@ def estimates_from_device(
     """Stage-1 estimates from a device export's per-tap decrement D and frequency F.
 
     Assumptions: D is the one-period logarithmic decrement (the paper's beta) and F
-    the damped frequency (PHYSICS.md section 4). The only per-tap uncertainty is the
+    the damped frequency (docs/physics.md section 4). The only per-tap uncertainty is the
     export's rounding (uniform, variance step^2/12: D to 0.01, F to 0.1 Hz);
     everything else the device adds is part of the tap scatter that stage 2
     estimates.

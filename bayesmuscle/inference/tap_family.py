@@ -1,6 +1,6 @@
 r"""The tap model family: modes, relaxation, creep and coloured noise, linear parts integrated out.
 
-Model (``PHYSICS.md`` sections 1, 5 and 7)
+Model (``docs/physics.md`` sections 1, 5 and 7)
     The free-oscillation window :math:`y_k`, :math:`t_k = k\Delta` (``TapData``), is
 
     .. math::

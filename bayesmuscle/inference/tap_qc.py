@@ -1,6 +1,6 @@
 r"""Quality control of one tap: the device's flags with a reason, and residual checks.
 
-Flags (the device's categories, ``PHYSICS.md`` section 7), each decided on the fitted
+Flags (the device's categories, ``docs/physics.md`` section 7), each decided on the fitted
 tap model (:mod:`~bayesmuscle.inference.tap_select`) at its posterior mode:
 
 ``insufficient_oscillation``

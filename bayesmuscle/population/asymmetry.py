@@ -24,7 +24,7 @@ Normal band
     is called asymmetric (e.g. the return-to-sport criteria of Grindem et al., *Br. J.
     Sports Med.* 50:804, 2016); it is also about the size of myotonometry's
     between-day measurement error (MDC of F 0.8-2.2 Hz on F of about 12-20 Hz,
-    PHYSICS.md sec. 8), so a smaller side difference in one
+    docs/physics.md sec. 8), so a smaller side difference in one
     measurement is not distinguishable from noise. It is a parameter: set the
     band of the site and population at hand.
 """

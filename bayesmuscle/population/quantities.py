@@ -9,7 +9,7 @@ the effect of a load is ``loaded - reference`` with ratio ``loaded / reference``
 ``Pi_T`` and ``r_alpha`` are *pair* quantities: defined by a reference/loaded pair
 already. ``Pi_T`` is 0 in the reference state, so its effect is ``Pi_T`` itself and
 its ratio ``1 + Pi_T = omega_n^2 / omega_0^2`` (the squared natural-frequency ratio
-loaded/reference, PHYSICS.md sec. 2); ``r_alpha`` is the decay-rate ratio
+loaded/reference, docs/physics.md sec. 2); ``r_alpha`` is the decay-rate ratio
 loaded/reference, so its effect is ``r_alpha - 1`` (relative change of the decay
 rate) and its ratio ``r_alpha``.
 

@@ -5,7 +5,7 @@ to session more than its own posterior says: the probe is placed again, the
 muscle's tone differs from day to day. That *between-session* variance
 :math:`\sigma_\delta^2` (:mod:`~bayesmuscle.reliability.variance`) is what turns
 "the two posteriors differ" into "the muscle changed" (the SEM and MDC of
-reliability studies, PHYSICS.md section 8).
+reliability studies, docs/physics.md section 8).
 
 Estimated (:func:`between_session_variance`, robust to true changes)
     From the repeated sessions of all subjects at the site, for the quantity, when
@@ -36,7 +36,7 @@ A stated prior otherwise (:data:`PUBLISHED_SEM`)
     median and 95 % range below; the between-session variance is then
     :math:`\max(\mathrm{SEM}^2 - \bar v, 0)` (published SEMs include each
     session's own noise, :math:`\bar v` the mean own variance of the two sessions
-    compared). Sources (PHYSICS.md sections 4 and 8): MDC95 of F of MyotonPRO
+    compared). Sources (docs/physics.md sections 4 and 8): MDC95 of F of MyotonPRO
     0.8-2.2 Hz depending on the site (the Myotones protocol study, Sci. Rep.
     12:13654, 2022), that is SEM = MDC95 / 2.77 = 0.3-0.8 Hz, 2-5 % of a relaxed F
     of 12-18 Hz; for S, D, R and C, whose MDCs the notes do not give, the

@@ -2,7 +2,7 @@ r"""One session's value of a device quantity (F, S, D, R, C) and its uncertainty
 
 A device export gives, per tap, the frequency ``F_hz`` [Hz], stiffness
 ``S_n_per_m`` [N/m], decrement ``D``, relaxation time ``R_ms`` [ms] and creep ``C``
-(PHYSICS.md section 4). A *session value* is what one condition (subject, site,
+(docs/physics.md section 4). A *session value* is what one condition (subject, site,
 date) says about one of them: the mean of its taps, their sd and CV, and the
 posterior of the condition's true mean.
 

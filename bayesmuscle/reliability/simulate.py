@@ -2,7 +2,7 @@ r"""Simulated test-retest studies, written as the device's own per-tap export.
 
 A reliability analysis is judged by what it says about data with known variance
 components. :func:`simulate_study` draws them and :func:`write_export` writes the
-taps in the format of a MyotonPRO export (PHYSICS.md section 4: comma-separated,
+taps in the format of a MyotonPRO export (docs/physics.md section 4: comma-separated,
 decimal commas in quotes, dates ``DD/MM/YYYY``, one row per tap), so the whole path
 from the file to ``bayesmuscle reliability`` and ``db compare`` is exercised.
 
@@ -26,7 +26,7 @@ Truth of the session means (:meth:`QuantityTruth.sem` etc.)
     (\sigma_{tap}^2 + \Delta^2/12)/(MT)` (the rounding adds :math:`\Delta^2/12`
     per tap); ICC(2,1) :math:`= \sigma_s^2/(\sigma_s^2 + \sigma_o^2 + \sigma_e^2)`,
     ICC(3,1) :math:`= \sigma_s^2/(\sigma_s^2 + \sigma_e^2)`, SEM :math:`=
-    \sigma_e`, MDC95 :math:`= 1.96\sqrt2\,\sigma_e` (PHYSICS.md section 8).
+    \sigma_e`, MDC95 :math:`= 1.96\sqrt2\,\sigma_e` (docs/physics.md section 8).
 """
 
 from __future__ import annotations
@@ -129,7 +129,7 @@ class QuantityTruth:
 
 
 #: Plausible relaxed-muscle truth per quantity: population mean and sd between
-#: subjects from the relaxed adult ranges of PHYSICS.md section 4, day-to-day and tap
+#: subjects from the relaxed adult ranges of docs/physics.md section 4, day-to-day and tap
 #: scatter from the reported CVs (3-11 %).
 DEFAULT_TRUTH: Mapping[str, QuantityTruth] = {
     "F_hz": QuantityTruth(15.0, 1.5, 0.1, 0.4, 0.2, 0.3),

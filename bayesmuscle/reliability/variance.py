@@ -18,7 +18,7 @@ Model
     sessions are nested in subjects and :math:`b_j` is absent (the one-way model
     of a longitudinal store, whose dates are not shared by the subjects).
 
-Quantities (PHYSICS.md section 8)
+Quantities (docs/physics.md section 8)
     With the residual variance of a session mean :math:`\sigma_e^2 =
     \sigma_\delta^2 + \bar v` (:math:`\bar v` the mean of :math:`v_c`):
     ICC(2,1) :math:`= \sigma_s^2/(\sigma_s^2 + \theta_o^2 + \sigma_e^2)` (absolute
@@ -92,7 +92,7 @@ __all__ = [
     "variance_components",
 ]
 
-#: MDC95 / SEM: :math:`1.96\sqrt 2` (PHYSICS.md section 8).
+#: MDC95 / SEM: :math:`1.96\sqrt 2` (docs/physics.md section 8).
 MDC_FACTOR = 1.96 * math.sqrt(2.0)
 #: emcee settings of the variance components (a smooth posterior of 2-3 dimensions).
 VARIANCE_SAMPLER_CONFIG = SamplerConfig(

@@ -20,9 +20,8 @@ data rows, a wrong number of values, non-numeric, NaN or infinite values, time
 that decreases or repeats, ``Pi_T_sd <= 0``, activation outside ``[0, 1]``,
 relative load outside ``(0, 1)``, endurance ``<= 0``, and binary files.
 
-Simulators: :func:`simulate_protocol` (the benchmark protocol: a 2-min maximal hold probed every 10 s, then rest to
-15 min) and
-:func:`simulate_endurance_trials`.
+Simulators: :func:`simulate_protocol` (the benchmark protocol: a 2-min maximal
+hold probed every 10 s, then rest to 15 min) and :func:`simulate_endurance_trials`.
 """
 
 from __future__ import annotations

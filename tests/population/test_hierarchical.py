@@ -26,7 +26,7 @@ MOMENT_RTOL = 0.03
 #: Interval-width ratio Bayes/classical allowed on a cohort of 27 with tiny within-subject
 #: sds: the uniform prior on tau costs one degree of freedom (t_25 vs t_26: +2 %).
 WIDTH_RATIO = (0.97, 1.08)
-#: Coverage targets of 95 % HDIs over simulated cohorts (the target band of the population benchmark).
+#: Coverage targets of 95 % HDIs over simulated cohorts (the population benchmark's band).
 COVERAGE = (0.90, 0.98)
 #: Relative error of the Student-t scale-mixture rule against scipy's t density.
 MIXTURE_RTOL = 2e-6

@@ -48,8 +48,9 @@ def as_generator(rng: RNGLike) -> np.random.Generator:
 
 def seed_of(rng: RNGLike) -> int | None:
     """The integer seed an ``rng`` argument was given as, or ``None`` (to record with results)."""
-    is_int = isinstance(rng, numbers.Integral) and not isinstance(rng, bool)
-    return int(rng) if is_int else None
+    if isinstance(rng, numbers.Integral) and not isinstance(rng, bool):
+        return int(rng)
+    return None
 
 
 def base_seed(rng: RNGLike) -> int:

@@ -43,6 +43,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from ._robust import second_difference_noise_sd
 from .errors import InputError
 from .recording import MAX_FREQUENCY_HZ, MIN_FREQUENCY_HZ, Recording
 
@@ -137,7 +138,7 @@ def _true_extremes(y: NDArray, cand: NDArray, h: int) -> NDArray:
     Rejects the filter's artefacts near the end of the tap force, where the raw
     signal is still falling from the tap and has no extreme of its own.
     """
-    out = []
+    out: list[int] = []
     for k in cand:
         lo, hi = max(int(k) - h, 0), min(int(k) + h + 1, y.size)
         j = lo + int(np.argmax(y[lo:hi]))
@@ -202,6 +203,7 @@ def device_parameters(
     """
     # imported here: scipy.signal takes a second to import, and the command line
     # reads this module's constants at start-up
+    from scipy.integrate import cumulative_trapezoid
     from scipy.signal import butter, find_peaks, sosfiltfilt
 
     if not (m_probe_kg > 0 and math.isfinite(m_probe_kg)):
@@ -222,7 +224,7 @@ def device_parameters(
     y = sign * xfree
     min_dist = max(1, int(fs / (1.5 * MAX_FREQUENCY_HZ)))
     # noise sd from second differences (the smooth oscillation nearly cancels there)
-    noise_sd = 1.4826 * float(np.median(np.abs(np.diff(free, 2)))) / math.sqrt(6.0)
+    noise_sd = second_difference_noise_sd(free)
     prominence = max(4.0 * noise_sd, 1e-3 * float(np.max(np.abs(y))))
     pos, _ = find_peaks(y, distance=min_dist, prominence=prominence)
     neg, _ = find_peaks(-y, distance=min_dist, prominence=prominence)
@@ -256,8 +258,8 @@ def device_parameters(
     S = None
     if starts_at_onset:
         a = np.where(t_all >= 0, acc - offset, 0.0)
-        v = np.concatenate(([0.0], np.cumsum(0.5 * (a[1:] + a[:-1])) / fs))
-        disp = np.concatenate(([0.0], np.cumsum(0.5 * (v[1:] + v[:-1])) / fs))
+        v = cumulative_trapezoid(a, dx=1.0 / fs, initial=0.0)
+        disp = cumulative_trapezoid(v, dx=1.0 / fs, initial=0.0)
         quarter = int(0.25 * fs / F_peak)
         delta_l = float(np.max(np.abs(disp[max(k1 - quarter, 0) : k1 + quarter + 1])))
         S = float(v1 * m_probe_kg / delta_l) if delta_l > 0 else None

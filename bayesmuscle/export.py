@@ -220,7 +220,7 @@ def assign_multiscans(df):
     its = df["iteration"].tolist() if "iteration" in df else [None] * len(df)
     count: dict[tuple, int] = defaultdict(int)
     out = np.zeros(len(df), dtype=int)
-    prev, seen = None, set()
+    prev, seen = None, set[Any]()
     for i in order:
         key, it = keys[i], its[i]
         repeated = it is not None and it == it and it in seen  # NaN != NaN
@@ -258,7 +258,8 @@ def _match_pairs(df, pair_by, reference, loaded):
     loose = defaultdict(list)  # the key without its measurement id -> keys
     for k in keys:
         loose[(*k[:mid], *k[mid + 1 :])].append(k)
-    pairs, unmatched = [], []
+    pairs: list[tuple[Any, Any]] = []
+    unmatched: list[Any] = []
     for key in keys:
         value = key[idx]
         if pair_by == "state":
@@ -270,13 +271,14 @@ def _match_pairs(df, pair_by, reference, loaded):
                 continue
             partner_value = value.replace(reference, loaded)
         partner = (*key[:idx], partner_value, *key[idx + 1 :])
+        found: tuple[Any, ...] | None = partner
         if partner not in keyset:
             near = loose.get((*partner[:mid], *partner[mid + 1 :]), [])
-            partner = near[0] if len(near) == 1 else None
-        if partner is None:
+            found = near[0] if len(near) == 1 else None
+        if found is None:
             unmatched.append(key)
         else:
-            pairs.append((key, partner))
+            pairs.append((key, found))
     return pairs, unmatched
 
 

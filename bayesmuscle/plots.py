@@ -85,12 +85,12 @@ def plot_universal_curve(
     if not 0 < x_min < x_max:
         raise ValueError("need 0 < x_min < x_max")
     x = np.linspace(x_min, x_max, 400)
-    paper = universal_curve(x, method="paper")
+    paper = np.asarray(universal_curve(x, method="paper"))
     fig = new_figure(width_in=10.0, height_in=4.2)
     ax, ax_err = fig.subplots(1, 2)
     ax.plot(x, paper, "k--", lw=2, label="paper, eq. (20): 1/x² − 1")
     for b0 in beta_0:
-        exact = universal_curve(x, beta_0=b0)
+        exact = np.asarray(universal_curve(x, beta_0=b0))
         (line,) = ax.plot(x, exact, lw=1.6, label=f"exact, β₀ = {b0:g}")
         inside = paper > 0.05
         ax_err.plot(

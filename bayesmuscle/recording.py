@@ -25,13 +25,11 @@ file, the problem and the fix.
 
 from __future__ import annotations
 
-import csv
 import difflib
 import io
 import math
 import numbers
 import os
-import stat
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +40,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _io
+from ._io import (  # noqa: F401 - file input, shared by every reader (importable here too)
+    EXCERPT_CHARS,
+    _open_input,
+    data_lines,
+    excerpt,
+    header_error,
+    parse_float,
+    read_input_bytes,
+    read_text,
+)
+from ._robust import second_difference_noise_sd
 from .errors import InputError
 
 __all__ = [
@@ -353,137 +362,6 @@ def _longest_run(mask: NDArray[np.bool_]) -> int:
 
 #: Bytes read per chunk by the tap reader (its memory besides the samples).
 READ_CHUNK_BYTES = 1 << 20
-#: Longest excerpt of a file's content an error message quotes [characters].
-EXCERPT_CHARS = 24
-
-
-def excerpt(text: str | bytes, limit: int = EXCERPT_CHARS, *, quote: bool = True) -> str:
-    """A short, sanitised excerpt of file content for an error message.
-
-    Control and other non-printable characters become ``?``, runs of white space
-    one space, and text longer than ``limit`` characters is cut with ``...``: a
-    message never echoes whole lines of a file that may not be what it claims to be.
-    Quoted with :func:`repr` unless ``quote=False``.
-    """
-    if isinstance(text, bytes):
-        text = text.decode("latin-1")
-    clean = " ".join("".join(c if c.isprintable() else "?" for c in text).split())
-    if len(clean) > limit:
-        clean = clean[: max(limit - 3, 1)] + "..."
-    return repr(clean) if quote else clean
-
-
-def _special_file_error(p: Path, mode: int, what: str) -> InputError:
-    kind = (
-        "a character device"
-        if stat.S_ISCHR(mode)
-        else "a block device"
-        if stat.S_ISBLK(mode)
-        else "a socket"
-        if stat.S_ISSOCK(mode)
-        else "not a regular file"
-    )
-    return InputError(str(p), f"is {kind}, not a file", f"give the path of {what}")
-
-
-def _open_input(path: str | os.PathLike[str], what: str) -> tuple[io.BufferedIOBase, bool]:
-    """Open an input for reading once, refusing what could block or never end.
-
-    Regular files are opened as usual. A pipe (``-`` is not special: use
-    ``/dev/stdin``; ``<(...)`` and ``/dev/stdin`` are pipes) is opened without
-    blocking: if nothing writes to it, it is refused instead of waiting forever.
-    Directories, devices and sockets are refused before opening.
-
-    Returns
-    -------
-    file, bool
-        The binary file and whether it is a pipe.
-    """
-    p = Path(path)
-    try:
-        mode = os.stat(p).st_mode
-    except FileNotFoundError:
-        raise InputError(str(p), "no such file", f"check the path of {what}") from None
-    except OSError as exc:
-        raise InputError(str(p), f"cannot be read ({exc.strerror})", "check the path") from None
-    if stat.S_ISDIR(mode):
-        raise InputError(str(p), "is a directory, not a file", f"give the path of {what}")
-    if stat.S_ISREG(mode):
-        try:
-            return open(p, "rb"), False
-        except OSError as exc:
-            raise InputError(
-                str(p), f"cannot be read ({exc.strerror})", "check permissions"
-            ) from None
-    if not stat.S_ISFIFO(mode):
-        raise _special_file_error(p, mode, what)
-    try:
-        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK)
-    except OSError as exc:
-        raise InputError(str(p), f"cannot be read ({exc.strerror})", "check permissions") from None
-    try:
-        first = os.read(fd, 1)
-    except BlockingIOError:  # a writer is there and has not written yet: wait for it
-        first = None
-    except OSError as exc:
-        os.close(fd)
-        raise InputError(str(p), f"cannot be read ({exc.strerror})", "check the pipe") from None
-    if first == b"":
-        os.close(fd)
-        raise InputError(
-            str(p),
-            "is a pipe with nothing written to it (no program is writing, or it wrote nothing)",
-            f"give the path of {what}, or start the program that writes it first",
-        )
-    os.set_blocking(fd, True)
-    fh = io.BufferedReader(_Prefixed(fd, first or b""))
-    return fh, True
-
-
-class _Prefixed(io.RawIOBase):
-    """A raw reader of a file descriptor that first returns bytes already read."""
-
-    def __init__(self, fd: int, prefix: bytes) -> None:
-        self._fd, self._prefix = fd, prefix
-
-    def readable(self) -> bool:
-        return True
-
-    def readinto(self, buf) -> int:  # type: ignore[override]
-        if self._prefix:
-            n = min(len(buf), len(self._prefix))
-            buf[:n] = self._prefix[:n]
-            self._prefix = self._prefix[n:]
-            return n
-        data = os.read(self._fd, len(buf))
-        buf[: len(data)] = data
-        return len(data)
-
-    def close(self) -> None:
-        if not self.closed:
-            os.close(self._fd)
-        super().close()
-
-
-def read_input_bytes(path: str | os.PathLike[str], what: str) -> bytes:
-    """The bytes of one input, read once (a regular file or a pipe with a writer).
-
-    Callers that parse, hash and store an input use these same bytes, so a pipe
-    (``/dev/stdin``, ``<(...)``) is read once and a file that changes meanwhile
-    cannot give a stored copy that differs from what was analysed.
-
-    Raises
-    ------
-    InputError
-        A missing file, a directory, a device or socket, a pipe nobody writes to,
-        or a read error.
-    """
-    fh, _ = _open_input(path, what)
-    try:
-        with fh:
-            return fh.read()
-    except OSError as exc:
-        raise InputError(str(path), f"cannot be read ({exc.strerror})", "check the file") from None
 
 
 def content_sha256(content: bytes) -> str:
@@ -582,105 +460,6 @@ def check_duration_s(value: Any, name: str = "tap_duration_s") -> float:
     return seconds
 
 
-def _decode(raw: bytes, p: str, what: str) -> str:
-    if b"\x00" in raw[:65536]:
-        raise InputError(
-            p, "is not a text file (it contains binary data)", f"give {what} as CSV text"
-        )
-    try:
-        return raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        text = raw.decode("latin-1")
-        if sum(not (c.isprintable() or c.isspace()) for c in text[:4096]) > 8:
-            raise InputError(
-                p, "is not a text file (undecodable bytes)", f"give {what} as CSV text"
-            ) from None
-        return text
-
-
-def read_text(path: str | os.PathLike[str], what: str) -> str:
-    """Read a text file for a reader, with clear errors for missing/binary/empty files.
-
-    Parameters
-    ----------
-    path : str or path-like
-        The file (a regular file or a pipe with a writer; see :func:`read_input_bytes`).
-    what : str
-        What the file should be (used in messages), e.g. ``"a tap CSV"``.
-
-    Returns
-    -------
-    str
-        The file's text (UTF-8, a leading BOM removed; Latin-1 accepted as fallback).
-    """
-    raw = read_input_bytes(path, what)
-    if not raw.strip():
-        raise InputError(str(path), "the file is empty", f"give {what} with a header and data")
-    return _decode(raw, str(path), what)
-
-
-def header_error(path: str, found: list[str], expected: tuple[str, ...]) -> InputError:
-    """An :class:`InputError` for a wrong CSV header, suggesting the closest names.
-
-    Column names are quoted only as short sanitised excerpts (:func:`excerpt`), and
-    a first line with no name close to any expected one is not quoted at all
-    (it may be a line of a file that is not a table).
-    """
-    close_any = any(
-        difflib.get_close_matches(name, expected, n=1, cutoff=0.6) or name in expected
-        for name in found
-    )
-    missing = [name for name in expected if name not in found]
-    if not close_any:
-        problem = f"the first line is not the header {','.join(expected)}"
-        if missing:
-            problem += f"; missing column(s) {', '.join(missing)}"
-        return InputError(path, problem, f"give a CSV whose header line is {','.join(expected)}")
-    hints = []
-    for name in found:
-        if name not in expected:
-            close = difflib.get_close_matches(name, expected, n=1, cutoff=0.6)
-            hints.append(
-                f"{excerpt(name)} (did you mean {close[0]!r}?)" if close else excerpt(name)
-            )
-    shown = ",".join(n if n in expected else excerpt(n, quote=False) for n in found[:8])
-    problem = f"the header is {shown or '(empty)'}{',...' if len(found) > 8 else ''}"
-    if missing:
-        problem += f"; missing column(s) {', '.join(missing)}"
-    if hints:
-        problem += f"; unexpected {', '.join(hints[:4])}"
-    return InputError(path, problem, f"use the header line {','.join(expected)}")
-
-
-def parse_float(text: str, path: str, line: int, column: str) -> float:
-    """Parse one numeric CSV cell (decimal point or comma) with a located error."""
-    s = text.strip().replace(",", ".")
-    try:
-        value = float(s)
-    except ValueError:
-        raise InputError(
-            f"{path} line {line}",
-            f"{column} value {excerpt(text.strip())} is not a number",
-            "fix or remove that row",
-        ) from None
-    if not math.isfinite(value):
-        raise InputError(
-            f"{path} line {line}",
-            f"{column} value {excerpt(text.strip())} is NaN or infinite",
-            "fix or remove that row",
-        )
-    return value
-
-
-def data_lines(text: str) -> list[tuple[int, str]]:
-    """Non-blank, non-comment lines of a file with their 1-based line numbers."""
-    return [
-        (i, line)
-        for i, line in enumerate(text.splitlines(), start=1)
-        if line.strip() and not line.lstrip().startswith("#")
-    ]
-
-
 # ---------------------------------------------------------------------------
 # tap CSV
 # ---------------------------------------------------------------------------
@@ -775,8 +554,9 @@ def detect_onset(acceleration_m_s2: NDArray[np.float64]) -> int:
     :data:`ONSET_QUIET_SD` noise sd of :math:`a_0`, or the first sample when the
     signal rises from its start. :math:`a_0` is the median of the samples before
     the rise (the first sample if there are fewer than 8), and the noise sd
-    :math:`\hat\sigma = 1.4826\,\mathrm{median}|\Delta^2 a| / \sqrt 6` (second
-    differences nearly cancel the smooth oscillation).
+    :math:`\hat\sigma = 1.4826\,\mathrm{MAD}(\Delta^2 a) / \sqrt 6` (second
+    differences nearly cancel the smooth oscillation;
+    :func:`bayesmuscle._robust.second_difference_noise_sd`).
 
     Parameters
     ----------
@@ -790,7 +570,7 @@ def detect_onset(acceleration_m_s2: NDArray[np.float64]) -> int:
     a = np.asarray(acceleration_m_s2, dtype=float)
     if a.size < 3:
         return 0
-    noise_sd = 1.4826 * float(np.median(np.abs(np.diff(a, 2)))) / math.sqrt(6.0)
+    noise_sd = second_difference_noise_sd(a)
 
     def rise(level: float) -> int:
         x = np.abs(a - level)
@@ -1102,17 +882,14 @@ def read_device_export(
     decoded = decode_text(raw, where, encoding)
     text = decoded.text
     delimiter = _delimiter(text.splitlines()[0])
-    reader = csv.reader(io.StringIO(text), delimiter=delimiter)
-    try:
-        header = [h.strip() or f"column {i}" for i, h in enumerate(next(reader), start=1)]
-    except StopIteration:  # pragma: no cover - _export_bytes rejects empty files
-        raise InputError(where, "the file is empty", "give a device export") from None
+    # without comments: a quoted cell (the notes) may span lines
+    table = _io.parse_table(text, where, delimiter=delimiter, comments=False)
+    if not table.header_line:  # pragma: no cover - _export_bytes rejects empty files
+        raise InputError(where, "the file is empty", "give a device export")
+    header = [h.strip() or f"column {i}" for i, h in enumerate(table.header, start=1)]
     _check_header(header, where)
     records = []
-    for row in reader:
-        lineno = reader.line_num
-        if not any(cell.strip() for cell in row):
-            continue
+    for lineno, row in table.rows:
         if len(row) != len(header):
             raise InputError(
                 f"{where} line {lineno}",

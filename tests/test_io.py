@@ -42,3 +42,22 @@ def test_text_writers_keep_newlines_and_utf8(tmp_path):
         target = tmp_path / f"{write.__module__}.txt"
         write(target, "Π_T\r\nline 2\n")
         assert target.read_bytes() == "Π_T\r\nline 2\n".encode()
+
+
+def test_the_table_reader_splits_header_and_rows_with_their_lines(tmp_path):
+    from bayesmuscle._io import parse_table, read_table
+
+    text = '# a comment\n\ntime_s,state,file\n0,relaxed,"a,1.csv"\n\n# late\n60,probe,b.csv\n'
+    t = parse_table(text, "m.csv")
+    assert (t.header_line, t.header) == (3, ["time_s", "state", "file"])
+    assert t.rows == [(4, ["0", "relaxed", "a,1.csv"]), (7, ["60", "probe", "b.csv"])]
+    assert t.where(7) == "m.csv line 7"
+    (tmp_path / "m.csv").write_text(text)
+    assert read_table(tmp_path / "m.csv", "a manifest") == t._replace(
+        source=str(tmp_path / "m.csv")
+    )
+    # without comments a quoted cell spans lines; a row is named by its first line
+    export = 'Subject;Notes\nS01;"two\nlines"\n\nS02;x\n'
+    e = parse_table(export, "e.csv", delimiter=";", comments=False)
+    assert e.rows == [(2, ["S01", "two\nlines"]), (5, ["S02", "x"])]
+    assert parse_table("# only\n\n", "x").header_line == 0

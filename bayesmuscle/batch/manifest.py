@@ -24,15 +24,14 @@ tensed taps (:func:`~bayesmuscle.inference.state.analyze_state`).
 
 from __future__ import annotations
 
-import csv
 import difflib
 import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import NamedTuple
 
+from .._io import excerpt, header_error, read_table
 from ..errors import InputError
-from ..recording import data_lines, excerpt, header_error, read_text
 from ..vocabulary import MULTISCAN_STATES
 
 __all__ = [
@@ -116,19 +115,18 @@ def read_batch_manifest(
 
     where = str(path)
     top = _root(root)
-    text = read_text(path, "a batch manifest")
-    lines = data_lines(text)
-    if not lines:
+    table = read_table(path, "a batch manifest")
+    if not table.header_line:
         raise InputError(
             where,
             "the file has no header or rows",
             f"give a CSV with the header {','.join(BATCH_MANIFEST_COLUMNS)}",
         )
-    header = [h.strip().lower() for h in next(csv.reader([lines[0][1]]))]
+    header = [h.strip().lower() for h in table.header]
     if any(c not in header for c in BATCH_MANIFEST_COLUMNS):
         raise header_error(where, header, BATCH_MANIFEST_COLUMNS)
     col = {name: header.index(name) for name in BATCH_MANIFEST_COLUMNS}
-    if len(lines) == 1:
+    if not table.rows:
         raise InputError(
             where,
             "the manifest lists no taps (header only)",
@@ -137,8 +135,7 @@ def read_batch_manifest(
     base = Path(path).resolve().parent
     rows: list[ManifestRow] = []
     bad_states: list[str] = []
-    for lineno, line in lines[1:]:
-        cells = next(csv.reader([line]))
+    for lineno, cells in table.rows:
         if len(cells) != len(header):
             raise InputError(
                 f"{where} line {lineno}",

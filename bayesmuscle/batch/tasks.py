@@ -219,6 +219,7 @@ def plan_batch(
         groups.setdefault((r.subject, r.muscle, r.side, r.session), []).append(r)
     tasks = []
     for key, members in groups.items():
+        subject, muscle, side, session = key
         request = {
             "key": list(key),
             "model": model,
@@ -231,7 +232,10 @@ def plan_batch(
         fingerprint = hashlib.sha256(json.dumps(request, sort_keys=True).encode()).hexdigest()
         tasks.append(
             AnalysisTask(
-                *key,
+                subject,
+                muscle,
+                side,
+                session,
                 relaxed=tuple(str(r.path) for r in members if r.state == "relaxed"),
                 tensed=tuple(str(r.path) for r in members if r.state == "tensed"),
                 labels=tuple((str(r.path), r.file) for r in members),

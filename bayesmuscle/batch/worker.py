@@ -23,7 +23,7 @@ import traceback
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from .._json import jsonable
 from .._version import __version__
@@ -137,7 +137,7 @@ def run_analysis(task: AnalysisTask) -> dict[str, Any]:
             result = _state.analyze_state(
                 recordings["relaxed"],
                 recordings["tensed"],
-                model=task.model,
+                model=cast(Any, task.model),  # checked by plan_batch
                 config=task.config,
                 rng=task.seed,
             )

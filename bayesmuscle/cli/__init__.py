@@ -81,7 +81,7 @@ def _print_json_error(source: str, problem: str, fix: str) -> None:
 class _Parser(argparse.ArgumentParser):
     """An argument parser whose usage errors are also JSON under ``--json``."""
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str):
         if _json_errors:
             _print_json_error(self.prog, message, f"see {self.prog} --help")
         super().error(message)

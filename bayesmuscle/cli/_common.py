@@ -101,7 +101,7 @@ class LazyChoices(Sequence[str]):
             self._items = tuple(getattr(importlib.import_module(module), name))
         return self._items
 
-    def __getitem__(self, i):  # type: ignore[override]
+    def __getitem__(self, i):
         return self._load()[i]
 
     def __len__(self) -> int:

@@ -94,7 +94,7 @@ def _run(args: argparse.Namespace) -> int:
     rows = []
     for rec in (*relaxed, *tensed):
         dev = device_parameters(rec)
-        rows.append((Path(rec.source).name, dev.F_hz, dev.D, dev.S_n_per_m, dev.R_ms, dev.C))
+        rows.append((Path(rec.source or "").name, dev.F_hz, dev.D, dev.S_n_per_m, dev.R_ms, dev.C))
     print("Example muscle, device-style parameters per tap:")
     print(format_table(rows, ["file", "F_hz", "D", "S_n_per_m", "R_ms", "C"]))
     state = analyze_state(relaxed, tensed, compare=True, rng=args.seed)
@@ -112,10 +112,10 @@ def _run(args: argparse.Namespace) -> int:
         print(
             f"  (simulated truth: Pi_d {result['truth']['Pi_d']}, Pi_T {result['truth']['Pi_T']})"
         )
-    best = max(state.loo, key=state.loo.get)
+    loo = state.loo or {}
+    best = max(loo, key=lambda m: loo[m])
     print(
-        f"  LOO ELPD {', '.join(f'{m} {v:.1f}' for m, v in state.loo.items())}: "
-        f"the data prefer '{best}'"
+        f"  LOO ELPD {', '.join(f'{m} {v:.1f}' for m, v in loo.items())}: the data prefer '{best}'"
     )
 
     # 3. the real device export: every condition, and prone vs sitting pairs

@@ -590,7 +590,7 @@ class MuscleTendonUnit:
             cos_a = math.sqrt(1.0 - (h / lf) ** 2)
             ln = lf / ce.l_opt_m
             f_t = te.force((l_mtu - lf * cos_a) / te.l_slack_m - 1.0)
-            return f_t / cos_a - drive * ce.active_force_length(ln) - pe.force(ln)
+            return float(f_t / cos_a - drive * ce.active_force_length(ln) - pe.force(ln))
 
         lf_slack = math.hypot(l_mtu - te.l_slack_m, h)
         if imbalance(lf_slack) >= 0.0:
@@ -690,35 +690,23 @@ def simulate_isometric(
     ce, pe, te, act = unit.contractile, unit.parallel, unit.tendon, unit.activation
     h, l_opt, l_s = ce.thickness_m, ce.l_opt_m, te.l_slack_m
     v_scale = ce.v_max_lopt_per_s * l_opt
-    gamma = ce.fl_width
-    k_pe, e_pe, norm_pe = pe.k_shape, pe.strain_at_fmax, math.expm1(pe.k_shape)
-    e_toe, k_toe, f_toe = te.strain_toe, te.k_toe, te.f_toe
-    norm_toe, k_lin = math.expm1(te.k_toe), te.stiffness_linear
-    tau_a, tau_d = act.tau_act_s, act.tau_deact_s
+    # the solver may try fibres shorter than the layer is thick: cos(alpha) >= 1e-6 then
+    lf_min = h / math.sqrt(1.0 - 1e-12)
 
     def rhs(_t: float, y: NDArray[np.float64], u: float) -> list[float]:
         a, lf, c = float(y[0]), float(y[1]), float(y[2])
-        da = (u - a) / (tau_a if u > a else tau_d)
-        cos_a = math.sqrt(max(1.0 - (h / lf) ** 2, 1e-12)) if h > 0.0 else 1.0
-        eps = (l_mtu - lf * cos_a) / l_s - 1.0
-        if eps <= 0.0:
-            f_t = 0.0
-        elif eps <= e_toe:
-            f_t = f_toe * math.expm1(k_toe * eps / e_toe) / norm_toe
-        else:
-            f_t = f_toe + k_lin * (eps - e_toe)
+        cos_a = float(ce.cos_pennation(max(lf, lf_min)))
+        f_t = float(te.force((l_mtu - lf * cos_a) / l_s - 1.0))
         ln = lf / l_opt
-        f_l = math.exp(-((ln - 1.0) ** 2) / gamma)
-        f_pe = math.expm1(k_pe * (ln - 1.0) / e_pe) / norm_pe if ln > 1.0 else 0.0
         a_c = min(max(a, 0.0), 1.0)
-        c_c = max(c, 0.0)
-        v = ce.fibre_velocity(f_t / cos_a, a_c * c_c * f_l, f_pe)
+        drive = a_c * max(c, 0.0) * float(ce.active_force_length(ln))
+        v = ce.fibre_velocity(f_t / cos_a, drive, float(pe.force(ln)))
         if curves is None:
             dc = 0.0
         else:
             c_eq, tau = _law(np.array([a_c]), curves)
             dc = -(c - float(c_eq[0])) / float(tau[0])
-        return [da, v * v_scale, dc]
+        return [act.rate(a, u), v * v_scale, dc]
 
     y = np.array([a0, unit.equilibrium_fibre_length_m(l_mtu, a0 * c0), c0])
     n_out = math.floor((t_end - t0) / dt_out_s + 1e-9) + 1

@@ -112,8 +112,10 @@ def load_fatigue_result(path: str | os.PathLike[str]) -> FatigueResult:
             str(path), "is not a fatigue result", "give a file saved by save_fatigue_result"
         )
     rest = json.loads(post.attrs.pop(_ATTR))
-    prior = rest["prior"]
-    prior = FatiguePrior(**{k: tuple(v) if isinstance(v, list) else v for k, v in prior.items()})
+    fields: dict[str, Any] = {
+        k: tuple(v) if isinstance(v, list) else v for k, v in rest["prior"].items()
+    }
+    prior = FatiguePrior(**fields)
     return FatigueResult(
         idata=idata,
         summaries={n: summarize(post[n].values) for n in rest["summaries"]},

@@ -208,7 +208,7 @@ class FatiguePrior:
         """
         cv = reference_curves(joint, r=r)
         base = cls()
-        fields = {
+        fields: dict[str, Any] = {
             "c_inf": (cv.c_inf, base.c_inf[1]),
             "tau_F_s": (cv.tau_F_s, base.tau_F_s[1]),
             "tau_R_s": (cv.tau_R_s, base.tau_R_s[1]),

@@ -12,7 +12,6 @@ See :func:`read_probe_manifest` for the ``MANIFEST.csv`` format.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
 import math
@@ -24,16 +23,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._io import read_table
 from .._random import RNGLike, as_generator
 from ..errors import InputError
 from ..inference.sampling import Diagnostics, SamplerConfig
 from ..recording import (
     DEFAULT_TAP_DURATION_S,
     atomic_write_text,
-    data_lines,
     parse_float,
     read_tap_csv,
-    read_text,
     write_tap_csv,
 )
 from ..vocabulary import PROBE_MANIFEST_STATES as _PROBE_MANIFEST_STATES
@@ -215,16 +213,15 @@ def read_probe_manifest(path: str | os.PathLike[str]) -> ProbeManifest:
     """
     where = str(path)
     folder = Path(path).parent
-    text = read_text(path, "a MANIFEST.csv of tap files")
-    lines = data_lines(text)
-    if not lines:
+    table = read_table(path, "a MANIFEST.csv of tap files")
+    if not table.header_line:
         raise InputError(
             where,
             "the file is empty (only comments or blank lines)",
             "give a MANIFEST.csv with header time_s,state,file[,activation]",
         )
-    head_no, head = lines[0]
-    header = [h.strip().strip('"').lower() for h in next(csv.reader([head]))]
+    head_no = table.header_line
+    header = [h.strip().strip('"').lower() for h in table.header]
     allowed = (*PROBE_MANIFEST_COLUMNS, "activation")
     missing = [c for c in PROBE_MANIFEST_COLUMNS if c not in header]
     unknown = [h for h in header if h not in allowed]
@@ -244,15 +241,14 @@ def read_probe_manifest(path: str | os.PathLike[str]) -> ProbeManifest:
         )
     col = {h: i for i, h in enumerate(header)}
     has_u = "activation" in col
-    rows = lines[1:]
-    if not rows:
+    if not table.rows:
         raise InputError(where, "the file has a header but no rows", "list the tap files")
     relaxed: list[Path] = []
     groups: list[tuple[float, float | None, list[Path], int]] = []  # time, u, files, line
     seen: dict[Path, int] = {}
     last_t = -math.inf
-    for lineno, line in rows:
-        cells = [c.strip() for c in next(csv.reader([line]))]
+    for lineno, raw in table.rows:
+        cells = [c.strip() for c in raw]
         if len(cells) != len(header):
             raise InputError(
                 f"{where} line {lineno}",
@@ -446,7 +442,11 @@ def probe_posteriors(
     resid = np.maximum(var - np.diag(sigma), 0.01 * var)
     sigma[np.diag_indices_from(sigma)] = np.diag(sigma) + resid
     series = ProbeSeries(
-        manifest.probe_time_s, manifest.activation, pi_mean, pi_sd, source=manifest.source
+        manifest.probe_time_s,
+        manifest.activation,
+        np.array(pi_mean),
+        np.array(pi_sd),
+        source=manifest.source,
     )
     return ProbePosteriors(series, np.array(z_mean), sigma, tuple(rejected), tuple(diags))
 

@@ -35,9 +35,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._io import header_error, parse_float, read_table
 from .._random import RNGLike, as_generator
 from ..errors import InputError
-from ..recording import atomic_write_text, data_lines, header_error, parse_float, read_text
+from ..recording import atomic_write_text
 from .capacity import FatigueCurves, probe_pi_t
 
 __all__ = [
@@ -208,7 +209,8 @@ class ProbeSeries:
             )
         if cols[0].size == 0:
             raise InputError(self.source, "no probes", "give at least one probe")
-        _check_series(*cols, where=lambda k: f"{self.source} index {k}")
+        t, u, m, sd = cols
+        _check_series(t, u, m, sd, where=lambda k: f"{self.source} index {k}")
         for name, col in zip(SERIES_HEADER, cols, strict=True):
             object.__setattr__(self, name, col)
 
@@ -272,18 +274,17 @@ def _read_table(
 ) -> tuple[list[NDArray[np.float64]], Where]:
     """The columns of a CSV table with ``header``, and row index -> ``"path line N"``."""
     where = str(path)
-    text = read_text(path, what)
-    lines = data_lines(text)
-    if not lines:
+    text = read_table(path, what)
+    if not text.header_line:
         raise InputError(where, "the file is empty (only comments or blank lines)", f"give {what}")
-    first_no, first = lines[0]
-    if ";" in first and "," not in first:
+    first_no = text.header_line
+    if len(text.header) == 1 and ";" in text.header[0]:
         raise InputError(
             f"{where} line {first_no}",
             "the file is semicolon-separated",
             f"save it comma-separated with a decimal point, header {','.join(header)}",
         )
-    found = [h.strip().strip('"') for h in first.split(",")]
+    found = [h.strip().strip('"') for h in text.header]
     if [h.lower() for h in found] != [h.lower() for h in header]:
         try:
             [float(h) for h in found]
@@ -294,12 +295,11 @@ def _read_table(
             "the header line is missing (the first line holds numbers)",
             f"add the header line {','.join(header)}",
         )
-    rows = lines[1:]
+    rows = text.rows
     if not rows:
         raise InputError(where, "the file has a header but no data rows", f"give {what} with data")
     table = np.empty((len(rows), len(header)))
-    for k, (lineno, line) in enumerate(rows):
-        cells = line.split(",")
+    for k, (lineno, cells) in enumerate(rows):
         if len(cells) != len(header):
             raise InputError(
                 f"{where} line {lineno}",
@@ -329,8 +329,9 @@ def read_series(path: str | os.PathLike[str]) -> ProbeSeries:
         For every problem listed in the module docstring, with the line number.
     """
     cols, at_line = _read_table(path, SERIES_HEADER, "a SERIES.csv fatigue protocol")
-    _check_series(*cols, where=at_line)
-    return ProbeSeries(*cols, source=str(path))
+    t, u, m, sd = cols
+    _check_series(t, u, m, sd, where=at_line)
+    return ProbeSeries(t, u, m, sd, source=str(path))
 
 
 def read_endurance(path: str | os.PathLike[str]) -> EnduranceTrials:
@@ -351,8 +352,9 @@ def read_endurance(path: str | os.PathLike[str]) -> EnduranceTrials:
         For every problem listed in the module docstring, with the line number.
     """
     cols, at_line = _read_table(path, ENDURANCE_HEADER, "an ENDURANCE.csv of endurance trials")
-    _check_endurance(*cols, where=at_line)
-    return EnduranceTrials(*cols, source=str(path))
+    load, et = cols
+    _check_endurance(load, et, where=at_line)
+    return EnduranceTrials(load, et, source=str(path))
 
 
 def _write_table(
@@ -447,7 +449,7 @@ def benchmark_protocol(
     hold_t = hold_probe_interval_s * np.arange(round(n) + 1)
     time_s = np.concatenate([hold_t, hold_s + offsets])
     activation = np.where(time_s < hold_s - 1e-9, 1.0, 0.0)
-    return time_s, activation
+    return time_s.astype(float), activation.astype(float)
 
 
 def simulate_protocol(

@@ -53,6 +53,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize
 
+from .._robust import second_difference_noise_sd
 from ..device import device_parameters
 from ..errors import ConvergenceWarning, InputError
 from ..model import n_from_beta
@@ -124,8 +125,7 @@ def _check_recording(recording: Any) -> Recording:
 
 def _robust_noise_sd(acc: NDArray) -> float:
     """Noise sd from second differences: 1.4826 MAD(diff2) / sqrt(6) [signal units]."""
-    d2 = np.diff(acc, 2)
-    return 1.4826 * float(np.median(np.abs(d2 - np.median(d2)))) / math.sqrt(6.0)
+    return second_difference_noise_sd(acc)
 
 
 def initial_state(recording: Recording, config: UKFConfig | None = None) -> UKFInitial:

@@ -1027,13 +1027,10 @@ def laplace(
             gr = (v[1 : d + 1] - v[d + 1 :]) / (2 * h)
             return -float(v[0]), -np.where(np.isfinite(gr), gr, 0.0)
 
-        box = list(
-            zip(
-                np.where(np.isfinite(lo_in), lo_in, None),
-                np.where(np.isfinite(hi_in), hi_in, None),
-                strict=True,
-            )
-        )
+        box = [
+            (float(a) if np.isfinite(a) else None, float(b) if np.isfinite(b) else None)
+            for a, b in zip(lo_in, hi_in, strict=True)
+        ]
         res = minimize(
             neg,
             x,

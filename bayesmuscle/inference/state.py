@@ -78,6 +78,7 @@ from numpy.typing import NDArray
 from scipy.special import gammaln
 
 from .._random import RNGLike, as_generator, seed_of
+from .._robust import robust_sd
 from ..errors import InputError
 from ..model import beta_from_n
 from ..recording import (
@@ -400,7 +401,7 @@ def _initial_theta(
 
     def spread(ts, k):
         v = np.array([t.mean[k] for t in ts])
-        mad = 1.4826 * float(np.median(np.abs(v - np.median(v)))) if v.size > 1 else 0.0
+        mad = robust_sd(v) if v.size > 1 else 0.0
         return math.log(max(mad, 0.005))
 
     x = [math.log(f0), math.log(b0)]
@@ -418,9 +419,9 @@ def _initial_theta(
             sig += [spread(tensed, 0), spread(tensed, 1)]
         else:  # one scatter for both states
             sig = [max(sig[0], spread(tensed, 0)), max(sig[1], spread(tensed, 1))]
-    x = np.array(x + sig)
+    start = np.array(x + sig)
     span = np.where(np.isfinite(spec.hi - spec.lo), spec.hi - spec.lo, 1.0)
-    return np.clip(x, spec.lo + 1e-3 * span, spec.hi - 1e-3 * span)
+    return np.clip(start, spec.lo + 1e-3 * span, spec.hi - 1e-3 * span)
 
 
 # ---------------------------------------------------------------------------
@@ -708,7 +709,7 @@ def analyze_state(
     cfg = config or STATE_SAMPLER_CONFIG
     # the other models only serve the LOO comparison: a shorter cap on their extensions
     others = dataclasses.replace(cfg, max_steps=max(cfg.n_steps, cfg.max_steps // 2))
-    fits = {model: _fit(est_r, est_t, model, prior, cfg, gens[model])}
+    fits: dict[str, Any] = {model: _fit(est_r, est_t, model, prior, cfg, gens[model])}
     if compare:
         fits.update(
             {m: _fit(est_r, est_t, m, prior, others, gens[m]) for m in MODELS if m != model}

@@ -479,8 +479,8 @@ def _laplace_cov(theta: NDArray, data: TapData) -> NDArray[np.float64]:
     sd) mapped to ``(ln beta, ln f)`` with the Jacobian
     ``[[1/alpha, -1/omega], [0, 1/omega]]``.
     """
-    a, w = _params(np.asarray(theta, dtype=float))
-    a, w = float(a), float(w)
+    a_, w_ = _params(np.asarray(theta, dtype=float))
+    a, w = float(a_), float(w_)
     cond = tap_conditional(a, w, data)
     b1, b2, _ = cond.coef
     sigma = math.sqrt(max(float(cond.rss), 1e-300) / cond.dof)

@@ -46,6 +46,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from .._robust import robust_sd
 from .tap_data import TapData
 from .tap_family import TapModel
 from .tap_linear import family_conditional, family_mean_signal, innovations
@@ -283,8 +284,7 @@ def quality_checks(data: TapData, fit: ModelFit) -> TapChecks:
     reasons: list[str] = []
 
     # robust noise scale (spikes and misfit do not raise the peak threshold)
-    mad = float(np.median(np.abs(e - np.median(e))))
-    sd_robust = 1.4826 * mad / math.sqrt(1.0 - rho * rho)
+    sd_robust = robust_sd(e) / math.sqrt(1.0 - rho * rho)
     x = y - base
     n_peaks = _count_peaks(x, min(sd_marg, sd_robust), f1, data.dt_s)
     if n_peaks < 2:
@@ -321,8 +321,7 @@ def quality_checks(data: TapData, fit: ModelFit) -> TapChecks:
     if jump is not None:  # the step at the jump is not a spike
         e = e.copy()
         e[max(split - 3, 0) : split + 4] = 0.0
-    mad = float(np.median(np.abs(e - np.median(e))))
-    z_rob = np.abs(e - np.median(e)) / max(1.4826 * mad, 1e-300)
+    z_rob = np.abs(e - np.median(e)) / max(robust_sd(e), 1e-300)
     max_z = float(z_rob.max())
     spikes = np.flatnonzero(z_rob > SPIKE_Z)
     if spikes.size < 2 and max_z <= 2 * SPIKE_Z:  # one moderate outlier is not a burst

@@ -345,7 +345,7 @@ def _condition_pairs(conditions, pair_by, reference, loaded):
 
 def _pair_quantity_rows(pairs):
     """``(group key, subject, date, row)`` of a pairs table (``ExportAnalysis.pairs``)."""
-    out = []
+    out: list[tuple[Any, ...]] = []
     if pairs is None or len(pairs) == 0:
         return out
     for _, r in pairs.iterrows():
@@ -484,7 +484,9 @@ def _covariates(info, subjects, names, side):
     if info is None:
         return subjects, {}, ["covariates need the export's subject columns; none used"]
     sub = info.reindex(subjects)
-    values, notes, excluded = {}, [], {}
+    values: dict[str, Any] = {}
+    notes: list[str] = []
+    excluded: dict[str, Any] = {}
     for name in names:
         v, reasons = _covariate_values(sub, name, side)
         if v is None:

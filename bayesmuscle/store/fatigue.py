@@ -68,16 +68,12 @@ def history_series(hist: History, quantity: str = "Pi_T") -> HistorySeries:
     rows = [r for r in hist.rows if getattr(r, quantity) is not None]
     keys = [_time_key(r.session) for r in rows]
     t = np.array([(k - keys[0]).total_seconds() for k in keys]) if rows else np.zeros(0)
-    arrays = [
-        t,
-        np.array([getattr(r, quantity).mean for r in rows]),
-        np.array([getattr(r, quantity).sd for r in rows]),
-    ]
-    for a in arrays:
+    mean = np.array([getattr(r, quantity).mean for r in rows])
+    sd = np.array([getattr(r, quantity).sd for r in rows])
+    for a in (t, mean, sd):
         a.setflags(write=False)
-    return HistorySeries(
-        *arrays, tuple(r.session for r in rows), tuple(int(r.analysis_id) for r in rows)
-    )
+    ids = tuple(int(r.analysis_id) for r in rows if r.analysis_id is not None)
+    return HistorySeries(t, mean, sd, tuple(r.session for r in rows), ids)
 
 
 def fit_history_fatigue(

@@ -105,7 +105,7 @@ def load_draws(
     numpy.ndarray
         Shape ``(chains, draws)``.
     """
-    source = _check_source(source, allow_none=False)
+    source = str(_check_source(source, allow_none=False))
     path = Path(db)  # checked by _open
     with _open(path) as conn:
         file = _posterior_file(conn, path, analysis_id, source)
@@ -153,7 +153,7 @@ def load_analysis(
     InputError
         If there is no such analysis or its posterior file is missing.
     """
-    source = _check_source(source, allow_none=False)
+    source = str(_check_source(source, allow_none=False))
     path = Path(db)  # checked by _open
     with _open(path) as conn:
         file = _posterior_file(conn, path, analysis_id, source)

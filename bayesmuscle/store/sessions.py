@@ -429,7 +429,8 @@ def add_session(
     seed = _check_seed(secrets.randbits(32) if seed is None else seed)
     if notes is not None:
         notes = str(notes).strip() or None
-    taps, seen = [], {}
+    taps: list[TapFile] = []
+    seen: dict[str, TapFile] = {}
     for state, files in (("relaxed", relaxed), ("tensed", tensed), ("probe", probe)):
         files = tap_inputs(files, state, (TapFile,))
         if any(isinstance(f, Recording) for f in files):

@@ -40,6 +40,7 @@ Usage::
     python benchmarks/bench_population.py --cohorts 200
     python benchmarks/bench_population.py --cohorts 40 --scenario normal
     python benchmarks/bench_population.py --export data/myoton_export_anon.csv --workers 1
+    python benchmarks/bench_population.py --cohorts 100 --scenario normal small --via export
 """
 
 from __future__ import annotations
@@ -191,15 +192,26 @@ def simulate_export(path: Path, n_subjects: int, kind: str, session_sd: float, g
     return truth
 
 
-def one_cohort(seed: int, kind: str, n_subjects: int) -> dict:
-    """Simulate, analyse and score one cohort."""
+def one_cohort(seed: int, kind: str, n_subjects: int, via: str = "summaries") -> dict:
+    """Simulate, analyse and score one cohort.
+
+    ``via="export"``: the condition posteriors of ``analyze_export(fit=False)`` (what
+    ``bayesmuscle myoton --population --device-only`` uses: the Student-t posterior of
+    each condition's true mean with the export's rounding as a floor of the scatter)
+    instead of ``condition_summaries``.
+    """
     gen = np.random.default_rng(seed)
     session_sd = 0.4 / math.sqrt(2) if kind == "session" else 0.0
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "export.csv"
         truth = simulate_export(path, n_subjects, kind, session_sd, gen)
-        taps = read_device_export(path)
-    cond = condition_summaries(taps, quantities=list(TRUTH))
+        taps = read_device_export(path, dayfirst=True)  # the dates 09/03/2026 are day-first
+    if via == "export":
+        from bayesmuscle.export import analyze_export
+
+        cond = analyze_export(taps, fit=False).conditions
+    else:
+        cond = condition_summaries(taps, quantities=list(TRUTH))
     out: dict = {"rows": [], "asym": None}
     tails_list = ("normal", "student") if kind == "heavy" else ("normal",)
     for tails in tails_list:
@@ -369,6 +381,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="base seed (0)")
     parser.add_argument("--export", metavar="CSV", help="analyse this real export instead")
     parser.add_argument("--workers", type=int, default=1, help="processes of --export (1)")
+    parser.add_argument(
+        "--via",
+        choices=("summaries", "export"),
+        default="summaries",
+        help="condition posteriors of condition_summaries (default) or of analyze_export "
+        "(fit=False), as the command line's --population --device-only",
+    )
     args = parser.parse_args()
     load = os.getloadavg()
     print(
@@ -384,7 +403,8 @@ def main() -> None:
         n_coh = max(args.cohorts // 2, 1) if kind == "heavy" else args.cohorts
         t0 = time.perf_counter()
         results = [
-            one_cohort(args.seed * 100_000 + 10_000 * k + c, kind, n_subj) for c in range(n_coh)
+            one_cohort(args.seed * 100_000 + 10_000 * k + c, kind, n_subj, args.via)
+            for c in range(n_coh)
         ]
         report(kind, results, n_subj, time.perf_counter() - t0)
 

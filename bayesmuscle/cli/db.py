@@ -14,8 +14,9 @@ Subcommands (see :mod:`bayesmuscle.store` for the store itself)::
         [--source taps|device] [--mdc95 X] [--no-calibration] [--seed N] [--json]
     bayesmuscle db check --db PATH [--json]
     bayesmuscle db population --db PATH (--reference R --loaded L | --pair-by side)
-        [--subject S...] [--quantities Q...] [--tails normal|student] [--band PERCENT]
-        [--plot OUT.png] [--figures DIR] [--seed N] [--json]
+        [--subject S...] [--quantities Q...] [--covariates NAME... --info EXPORT.csv]
+        [--tails normal|student] [--band PERCENT] [--plot OUT.png] [--figures DIR]
+        [--seed N] [--json]
 
 ``add`` stores the taps and analyses all relaxed and tensed taps of the session and
 muscle; with fewer than 2 taps of a state (e.g. relaxed only) the taps are stored,

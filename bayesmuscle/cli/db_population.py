@@ -18,7 +18,13 @@ from typing import Any
 
 from ..errors import InputError
 from ._common import STATE_MODELS, add_json, add_seed, example, print_json
-from .population import add_model_options, asymmetry_text, check_outputs, population_text
+from .population import (
+    COVARIATES,
+    add_model_options,
+    asymmetry_text,
+    check_outputs,
+    population_text,
+)
 
 
 def register(dbsub: argparse._SubParsersAction) -> None:
@@ -57,6 +63,21 @@ def register(dbsub: argparse._SubParsersAction) -> None:
         default=None,
         help="Pi_T and r_alpha from the pair analyses of this model (default: the latest)",
     )
+    p.add_argument(
+        "--covariates",
+        nargs="+",
+        choices=COVARIATES,
+        metavar="NAME",
+        default=(),
+        help="regressors gender, bmi, dominant_side, read from --info (the store keeps "
+        "no subject details)",
+    )
+    p.add_argument(
+        "--info",
+        metavar="EXPORT.csv",
+        help="a device export whose Gender, BMI and Dominant side columns give the "
+        "subjects' covariates",
+    )
     add_model_options(p)
     add_seed(p)
     add_json(p)
@@ -84,7 +105,20 @@ def run(args: argparse.Namespace) -> int:
             "needs the reference and the loaded condition (or --pair-by side)",
             "give --reference and --loaded (e.g. --reference Prone --loaded Sit.)",
         )
+    if args.covariates and (side or not args.info):
+        raise InputError(
+            "--covariates",
+            "apply to population effects and need the subjects' details"
+            + ("" if side else ", which the store does not keep"),
+            "leave out --pair-by side" if side else "give --info EXPORT.csv (a device export)",
+        )
     check_outputs(args)
+    info = None
+    if args.covariates:
+        from ..population import subject_info
+        from ..recording import read_device_export
+
+        info = subject_info(read_device_export(args.info))
     conditions = stored_conditions(args.db, subjects=args.subject)
     if len(conditions) == 0:
         raise InputError(
@@ -131,6 +165,8 @@ def run(args: argparse.Namespace) -> int:
             pair_by=pair_by,
             pairs=pairs if len(pairs) else None,
             quantities=_quantities(args, pairs=bool(len(pairs)), conditions=conditions),
+            covariates=tuple(args.covariates),
+            info=info,
             tails=args.tails,
             rng=args.seed,
         )

@@ -341,6 +341,48 @@ def test_db_population_matches_myoton_on_the_same_visit(stored, tmp_path):
         )
 
 
+def test_db_population_covariates_from_an_export(stored):
+    folder = stored.parent
+    code, out, err = _run(
+        [
+            "db",
+            "population",
+            "--db",
+            stored,
+            "--reference",
+            "Prone",
+            "--loaded",
+            "Sit.",
+            "--quantities",
+            "F_hz",
+            "--covariates",
+            "gender",
+            "--info",
+            folder / "visit0.csv",
+            "--json",
+        ]
+    )
+    assert code == 0, err
+    for r in json.loads(out)["population"]:
+        assert [c["name"] for c in r["covariates"]] == ["gender[Male]"]
+    code, _, err = _run(
+        [
+            "db",
+            "population",
+            "--db",
+            stored,
+            "--reference",
+            "Prone",
+            "--loaded",
+            "Sit.",
+            "--covariates",
+            "bmi",
+        ]
+    )
+    assert code == 2
+    assert "--info" in err
+
+
 def test_db_population_side_and_errors(stored):
     code, out, err = _run(
         ["db", "population", "--db", stored, "--pair-by", "side", "--quantities", "F_hz"]

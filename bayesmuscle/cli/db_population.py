@@ -14,6 +14,7 @@ side``): :func:`bayesmuscle.population.stored.stored_conditions`,
 from __future__ import annotations
 
 import argparse
+import textwrap
 from typing import Any
 
 from ..errors import InputError
@@ -33,12 +34,15 @@ def register(dbsub: argparse._SubParsersAction) -> None:
         "population",
         help="population effect of --reference -> --loaded, or Left against Right, "
         "across the stored subjects",
-        description="The population effect of the loaded condition across the subjects "
-        "of the store (a hierarchical model over subjects fed by each subject's posterior "
-        "of its change, next to the classical paired t test), per site pair, side and "
-        "quantity: F_hz, S_n_per_m, D, R_ms, C of the stored device conditions and Pi_T, "
-        "r_alpha of the stored pair analyses. With --pair-by side: the symmetry index "
-        "Left against Right per subject, in the cohort, and each subject against --band.",
+        description=textwrap.fill(
+            "The population effect of the loaded condition across the subjects "
+            "of the store (a hierarchical model over subjects fed by each subject's posterior "
+            "of its change, next to the classical paired t test), per site pair, side and "
+            "quantity: F_hz, S_n_per_m, D, R_ms, C of the stored device conditions and Pi_T, "
+            "r_alpha of the stored pair analyses. With --pair-by side: the symmetry index "
+            "Left against Right per subject, in the cohort, and each subject against --band.",
+            79,
+        ),
         epilog=example(
             "bayesmuscle db population --db cohort.sqlite --reference Prone --loaded Sit. "
             "--plot overview.png\n"

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import textwrap
 
 from ..errors import InputError
 from ._common import add_json, add_seed, check_output_file, example, print_json
@@ -25,11 +26,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "report",
         help="one self-contained HTML page of a subject: history, changes vs MDC, device",
-        description="Write one self-contained HTML file (figures embedded) of a subject "
-        "in the store: every site's history with 95 % bands, the latest change of F, S, D "
-        "(and Pi_T where analysed) against the site's MDC95, a plain-language line per "
-        "change, the device parameters of the latest session and, where asked, the "
-        "fitted fatigue curve. Optionally also the tables as an xlsx workbook.",
+        description=textwrap.fill(
+            "Write one self-contained HTML file (figures embedded) of a subject "
+            "in the store: every site's history with 95 % bands, the latest change of F, S, D "
+            "(and Pi_T where analysed) against the site's MDC95, a plain-language line per "
+            "change, the device parameters of the latest session and, where asked, the "
+            "fitted fatigue curve. Optionally also the tables as an xlsx workbook.",
+            79,
+        ),
         epilog=example(
             "bayesmuscle report --db cohort.sqlite --subject S01 --out S01.html --xlsx S01.xlsx"
         ),

@@ -130,7 +130,7 @@ def test_population_json_agrees_with_paired_t(cohort, tmp_path):
         assert r["classical"]["mean"] == pytest.approx(est, rel=1e-9, abs=1e-12)
 
 
-def test_population_table_and_covariates(cohort):
+def test_population_table_and_covariates(cohort, tmp_path):
     path, _ = cohort
     code, out, err = _run(
         [
@@ -147,6 +147,8 @@ def test_population_table_and_covariates(cohort):
             "bmi",
             "--quantities",
             "F_hz",
+            "--figures",
+            tmp_path / "figs",
         ]
     )
     assert code == 0, err
@@ -154,6 +156,8 @@ def test_population_table_and_covariates(cohort):
     assert "paired t" in out
     assert "coefficient of gender[Male]" in out
     assert "coefficient of bmi" in out
+    names = sorted(p.stem.split("_")[0] for p in (tmp_path / "figs").glob("*.png"))
+    assert names == ["densities", "densities", "forest", "forest", "overview"]
 
 
 def test_population_recovers_a_known_change(tmp_path):

@@ -122,11 +122,11 @@ def refuse_study_options(args: argparse.Namespace) -> None:
             ("--covariates", ()),
             ("--plot", None),
             ("--figures", None),
+            ("--quantities", None),
             ("--tails", "normal"),
             ("--band", BAND_PERCENT),
         )
-        if getattr(args, name[2:].replace("-", "_")) not in (default, [], None)
-        and getattr(args, name[2:].replace("-", "_")) != default
+        if getattr(args, name[2:].replace("-", "_")) not in (default, [], ())
     ]
     if given:
         raise InputError(

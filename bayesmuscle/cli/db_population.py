@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     """Read the store and print the population effects or the asymmetry."""
     from ..population import population_effects
     from ..population.asymmetry import asymmetry
-    from ..population.cohort import guess_pair_by
+    from ..population.pairing import guess_pair_by
     from ..population.stored import stored_conditions, stored_pairs
     from .population import _quantities, write_figures
 

@@ -363,7 +363,7 @@ def run_myoton(args: argparse.Namespace) -> int:
     from ..export import analyze_export, shared_alpha_check
     from ..population import population_effects, subject_info
     from ..population.asymmetry import asymmetry
-    from ..population.cohort import guess_pair_by
+    from ..population.pairing import guess_pair_by
     from ..recording import atomic_write_text, read_device_export
     from .myoton import _csv_paths, _stored_text, export_filter, print_notes
 

@@ -10,7 +10,17 @@ uncertainty carried up:
   condition per site pair and quantity, from an export's condition posteriors;
 * :mod:`~bayesmuscle.population.asymmetry` -- the symmetry index Left against Right;
 * :mod:`~bayesmuscle.population.figures` -- forest plots, densities, cohort overview;
-* :mod:`~bayesmuscle.population.report` -- the one-page HTML report of a subject.
+* :mod:`~bayesmuscle.population.report` -- the one-page HTML report of a subject;
+* :mod:`~bayesmuscle.population.pairing` -- how to pair when not told, and the error
+  naming the closest State or Pattern when nothing pairs;
+* :mod:`~bayesmuscle.population.stored` -- the same from a store: its conditions and
+  pairs as tables, a subject's report;
+* :mod:`~bayesmuscle.population.simulate` -- simulated cohorts written as a device
+  export, with a known population effect and asymmetry.
+
+On the command line: ``bayesmuscle myoton EXPORT --reference R --loaded L
+--population``, ``--pair-by side``, ``bayesmuscle db population`` and ``bayesmuscle
+report``.
 """
 
 from .cohort import (

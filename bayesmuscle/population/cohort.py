@@ -43,6 +43,7 @@ from .hierarchical import (
     classical_one_sample,
     fit_population,
 )
+from .pairing import pairing_error
 from .quantities import CONDITION_QUANTITIES, PAIR_QUANTITIES, posterior_columns, quantity
 
 __all__ = [
@@ -53,8 +54,6 @@ __all__ = [
     "PopulationRow",
     "condition_levels",
     "condition_summaries",
-    "guess_pair_by",
-    "pairing_error",
     "population_effects",
     "side_letter",
     "subject_info",
@@ -370,70 +369,6 @@ def _subject_effect(q: str, ref, load) -> tuple[float, float, float, float]:
     r = meta.ratio_offset + m
     log = (math.log(r), s / r) if r > 0 else (math.nan, math.nan)
     return m - meta.null, s, *log
-
-
-def _close_hint(value: str, known: Sequence[str]) -> str:
-    """`` (did you mean 'X'?)`` for the closest known text (case ignored first)."""
-    import difflib
-
-    lower = {k.lower(): k for k in known}
-    hit = lower.get(value.lower())
-    if hit is None:
-        words = sorted({w for k in known for w in k.split()})
-        close = difflib.get_close_matches(value, [*known, *words], n=1, cutoff=0.5)
-        hit = close[0] if close else None
-    return f" (did you mean {hit!r}?)" if hit else ""
-
-
-def guess_pair_by(table, reference: str) -> Literal["state", "pattern"]:
-    """How to pair when the user did not say: by State if ``reference`` is one, else by Pattern.
-
-    ``table`` is a taps or conditions table with ``state`` and ``pattern`` columns.
-    Falls back to ``"state"`` (whose error then lists the States) when no Pattern
-    contains ``reference`` either and the table has several States.
-    """
-    states = {str(v) for v in table["state"].fillna("")} if "state" in table else set()
-    if reference in states:
-        return "state"
-    patterns = {str(v) for v in table["pattern"].fillna("")} if "pattern" in table else set()
-    if any(reference and reference in p for p in patterns) or len(states) <= 1:
-        return "pattern"  # with one State only, only Patterns can be paired
-    return "state"
-
-
-def pairing_error(conditions, pair_by: str, reference: str, loaded: str) -> InputError:
-    """The error for a reference -> loaded pairing that matches no pair, with a hint.
-
-    Names the closest State or Pattern text of the table (``did you mean``), and
-    lists what the table has.
-    """
-    col = "State" if pair_by == "state" else "Pattern"
-    values = (
-        sorted({str(v) for v in conditions[pair_by].fillna("")} - {""})
-        if pair_by in conditions
-        else []
-    )
-    more = f" and {len(values) - 8} more" if len(values) > 8 else ""
-    listed = (", ".join(repr(v) for v in values[:8]) + more) or "none"
-    has_ref = reference in values if pair_by == "state" else any(reference in v for v in values)
-    if not has_ref:
-        how = "" if pair_by == "state" else " containing"
-        problem = f"no {col}{how} {reference!r}{_close_hint(reference, values)}"
-    else:
-        want = loaded
-        if pair_by == "pattern":
-            ref = next(v for v in values if reference in v)
-            want = ref.replace(reference, loaded)
-        problem = (
-            f"no {col} {want!r} to pair with the reference {reference!r} "
-            f"(same subject, site and date){_close_hint(want, values)}"
-        )
-    return InputError(
-        f"pairing by {pair_by} ({reference!r} -> {loaded!r})",
-        f"{problem}; the {col}s: {listed}",
-        "give --reference and --loaded exactly as the export writes them (case and "
-        "punctuation count), or --pair-by state/pattern",
-    )
 
 
 # ---------------------------------------------------------------------------

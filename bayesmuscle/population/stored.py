@@ -33,7 +33,7 @@ import numpy as np
 from .._random import RNGLike, as_generator, labelled_seed
 from ..errors import InputError
 from .quantities import CONDITION_QUANTITIES, PAIR_QUANTITIES
-from .report import DeviceValue, HistoryPoint, SiteChange, SiteReport, SubjectReport
+from .report import DeviceValue, HistoryPoint, SiteChange, SiteReport, SubjectReport, _day
 
 __all__ = ["REPORT_QUANTITIES", "stored_conditions", "stored_pairs", "subject_report"]
 
@@ -250,6 +250,25 @@ def _latest_changes(db, subject, muscle, side, hist, quantities, gen) -> tuple[l
     return changes, notes
 
 
+def _single_session_line(points: dict[str, list[HistoryPoint]]) -> str:
+    """Plain words for a site without a change yet: its latest values."""
+    from .quantities import quantity
+
+    latest = max((p.session for pts in points.values() for p in pts), default="")
+    values = []
+    for q, pts in points.items():
+        p = max(pts, key=lambda p: p.session)
+        meta = quantity(q)
+        values.append(f"{meta.symbol} {meta.format(p.mean)}")
+    n = len({p.session for pts in points.values() for p in pts})
+    when = _day(latest) if latest else "no date"
+    if n <= 1:
+        return (
+            f"One session so far ({when}): {', '.join(values)}; a change needs a second session."
+        )
+    return f"Latest session {when}: {', '.join(values)}; no change could be computed."
+
+
 def _device(hist) -> tuple[dict[str, DeviceValue] | None, str | None]:
     rows = [r for r in hist.rows if r.kind == "condition" and r.quantities]
     if not rows:
@@ -319,6 +338,8 @@ def subject_report(
             continue
         gen = np.random.default_rng(labelled_seed(base, "report", subject, muscle, side))
         changes, notes = _latest_changes(db, subject, muscle, side, hist, quantities, gen)
+        if not changes:
+            notes.insert(0, _single_session_line(points))
         device, when = _device(hist)
         curve = (fatigue or {}).get((muscle, side))
         sites.append(

@@ -175,3 +175,16 @@ def test_fatigue_curve_is_pi_t_max_times_capacity():
     lo, hi = np.quantile(pi_max, [0.025, 0.975])
     assert f.low[0] == pytest.approx(lo, abs=0.05) and f.high[0] == pytest.approx(hi, abs=0.05)
     assert math.isclose(f.observed_mean[1], 0.8)
+
+
+def test_a_site_with_one_session_says_so(tmp_path):
+    db, path = tmp_path / "one.sqlite", tmp_path / "one.csv"
+    store.init_store(db)
+    simulate_cohort_export(path, 4, date="19/03/2026", rng=3)
+    store.store_export(db, analyze_export(path, fit=False), source=str(path), seed=0)
+    rep = subject_report(db, "S02")
+    assert len(rep.sites) == 4
+    for site in rep.sites:
+        assert site.changes == ()
+        assert site.notes[0].startswith("One session so far (19 March 2026): F ")
+    assert "a change needs a second session" in render_report(rep)

@@ -11,8 +11,8 @@ Parameters and the sampled space
     ``c_inf`` (asymptotic capacity under maximal effort, dimensionless), ``tau_F_s``
     and ``tau_R_s`` (fatigue and recovery time constants [s]), ``b0_s`` [s] and ``b1``
     (endurance function :math:`ET(u) = b_0 u^{b_1}`) of
-    :class:`~bayesmuscle.fatigue.capacity.FatigueCurves` (``PHYSICS.md`` section 6,
-    issue 6) are sampled as
+    :class:`~bayesmuscle.fatigue.capacity.FatigueCurves` (``docs/physics.md`` section 6)
+    are sampled as
 
     .. math:: \theta = (\ln\Pi_{T,max},\ c_\infty,\ \ln\tau_F,\ \ln\tau_R,\
               \ln b_0,\ b_1),
@@ -208,7 +208,7 @@ class FatiguePrior:
         """
         cv = reference_curves(joint, r=r)
         base = cls()
-        fields = {
+        fields: dict[str, Any] = {
             "c_inf": (cv.c_inf, base.c_inf[1]),
             "tau_F_s": (cv.tau_F_s, base.tau_F_s[1]),
             "tau_R_s": (cv.tau_R_s, base.tau_R_s[1]),

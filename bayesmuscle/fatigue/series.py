@@ -20,8 +20,8 @@ data rows, a wrong number of values, non-numeric, NaN or infinite values, time
 that decreases or repeats, ``Pi_T_sd <= 0``, activation outside ``[0, 1]``,
 relative load outside ``(0, 1)``, endurance ``<= 0``, and binary files.
 
-Simulators: :func:`simulate_protocol` (the benchmark protocol of issue 6) and
-:func:`simulate_endurance_trials`.
+Simulators: :func:`simulate_protocol` (the benchmark protocol: a 2-min maximal
+hold probed every 10 s, then rest to 15 min) and :func:`simulate_endurance_trials`.
 """
 
 from __future__ import annotations
@@ -35,9 +35,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._io import header_error, parse_float, read_table
 from .._random import RNGLike, as_generator
 from ..errors import InputError
-from ..recording import atomic_write_text, data_lines, header_error, parse_float, read_text
+from ..recording import atomic_write_text
 from .capacity import FatigueCurves, probe_pi_t
 
 __all__ = [
@@ -81,7 +82,7 @@ REST_PROBE_OFFSETS_S = (
     780.0,
 )
 
-#: Relative loads of the four endurance trials of the issue-6 benchmark.
+#: Relative loads of the four endurance trials of the fatigue benchmark.
 BENCHMARK_ENDURANCE_LOADS = (0.3, 0.5, 0.7, 0.9)
 
 Where = Callable[[int], str]
@@ -208,7 +209,8 @@ class ProbeSeries:
             )
         if cols[0].size == 0:
             raise InputError(self.source, "no probes", "give at least one probe")
-        _check_series(*cols, where=lambda k: f"{self.source} index {k}")
+        t, u, m, sd = cols
+        _check_series(t, u, m, sd, where=lambda k: f"{self.source} index {k}")
         for name, col in zip(SERIES_HEADER, cols, strict=True):
             object.__setattr__(self, name, col)
 
@@ -272,18 +274,17 @@ def _read_table(
 ) -> tuple[list[NDArray[np.float64]], Where]:
     """The columns of a CSV table with ``header``, and row index -> ``"path line N"``."""
     where = str(path)
-    text = read_text(path, what)
-    lines = data_lines(text)
-    if not lines:
+    text = read_table(path, what)
+    if not text.header_line:
         raise InputError(where, "the file is empty (only comments or blank lines)", f"give {what}")
-    first_no, first = lines[0]
-    if ";" in first and "," not in first:
+    first_no = text.header_line
+    if len(text.header) == 1 and ";" in text.header[0]:
         raise InputError(
             f"{where} line {first_no}",
             "the file is semicolon-separated",
             f"save it comma-separated with a decimal point, header {','.join(header)}",
         )
-    found = [h.strip().strip('"') for h in first.split(",")]
+    found = [h.strip().strip('"') for h in text.header]
     if [h.lower() for h in found] != [h.lower() for h in header]:
         try:
             [float(h) for h in found]
@@ -294,12 +295,11 @@ def _read_table(
             "the header line is missing (the first line holds numbers)",
             f"add the header line {','.join(header)}",
         )
-    rows = lines[1:]
+    rows = text.rows
     if not rows:
         raise InputError(where, "the file has a header but no data rows", f"give {what} with data")
     table = np.empty((len(rows), len(header)))
-    for k, (lineno, line) in enumerate(rows):
-        cells = line.split(",")
+    for k, (lineno, cells) in enumerate(rows):
         if len(cells) != len(header):
             raise InputError(
                 f"{where} line {lineno}",
@@ -329,8 +329,9 @@ def read_series(path: str | os.PathLike[str]) -> ProbeSeries:
         For every problem listed in the module docstring, with the line number.
     """
     cols, at_line = _read_table(path, SERIES_HEADER, "a SERIES.csv fatigue protocol")
-    _check_series(*cols, where=at_line)
-    return ProbeSeries(*cols, source=str(path))
+    t, u, m, sd = cols
+    _check_series(t, u, m, sd, where=at_line)
+    return ProbeSeries(t, u, m, sd, source=str(path))
 
 
 def read_endurance(path: str | os.PathLike[str]) -> EnduranceTrials:
@@ -351,8 +352,9 @@ def read_endurance(path: str | os.PathLike[str]) -> EnduranceTrials:
         For every problem listed in the module docstring, with the line number.
     """
     cols, at_line = _read_table(path, ENDURANCE_HEADER, "an ENDURANCE.csv of endurance trials")
-    _check_endurance(*cols, where=at_line)
-    return EnduranceTrials(*cols, source=str(path))
+    load, et = cols
+    _check_endurance(load, et, where=at_line)
+    return EnduranceTrials(load, et, source=str(path))
 
 
 def _write_table(
@@ -415,7 +417,7 @@ def benchmark_protocol(
     hold_probe_interval_s: float = 10.0,
     rest_probe_offsets_s: Sequence[float] = REST_PROBE_OFFSETS_S,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Probe times and efforts of the issue-6 protocol, without measurements.
+    """Probe times and efforts of the benchmark protocol, without measurements.
 
     A maximal hold (``activation = 1``) from 0 to ``hold_s`` probed every
     ``hold_probe_interval_s`` (at 0 and at ``hold_s`` included), then rest
@@ -447,7 +449,7 @@ def benchmark_protocol(
     hold_t = hold_probe_interval_s * np.arange(round(n) + 1)
     time_s = np.concatenate([hold_t, hold_s + offsets])
     activation = np.where(time_s < hold_s - 1e-9, 1.0, 0.0)
-    return time_s, activation
+    return time_s.astype(float), activation.astype(float)
 
 
 def simulate_protocol(
@@ -460,7 +462,7 @@ def simulate_protocol(
     rest_probe_offsets_s: Sequence[float] = REST_PROBE_OFFSETS_S,
     rng: RNGLike = None,
 ) -> ProbeSeries:
-    """Simulate the issue-6 benchmark protocol: a maximal hold, then rest, with probes.
+    """Simulate the benchmark protocol: a maximal hold, then rest, with probes.
 
     Schedule from :func:`benchmark_protocol`; the probe at ``t`` measures
     ``Pi_T_max * c(t)`` (:func:`~bayesmuscle.fatigue.capacity.probe_pi_t`) with

@@ -122,11 +122,11 @@ def refuse_study_options(args: argparse.Namespace) -> None:
             ("--covariates", ()),
             ("--plot", None),
             ("--figures", None),
+            ("--quantities", None),
             ("--tails", "normal"),
             ("--band", BAND_PERCENT),
         )
-        if getattr(args, name[2:].replace("-", "_")) not in (default, [], None)
-        and getattr(args, name[2:].replace("-", "_")) != default
+        if getattr(args, name[2:].replace("-", "_")) not in (default, [], ())
     ]
     if given:
         raise InputError(
@@ -363,7 +363,7 @@ def run_myoton(args: argparse.Namespace) -> int:
     from ..export import analyze_export, shared_alpha_check
     from ..population import population_effects, subject_info
     from ..population.asymmetry import asymmetry
-    from ..population.cohort import guess_pair_by
+    from ..population.pairing import guess_pair_by
     from ..recording import atomic_write_text, read_device_export
     from .myoton import _csv_paths, _stored_text, export_filter, print_notes
 

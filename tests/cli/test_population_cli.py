@@ -130,7 +130,7 @@ def test_population_json_agrees_with_paired_t(cohort, tmp_path):
         assert r["classical"]["mean"] == pytest.approx(est, rel=1e-9, abs=1e-12)
 
 
-def test_population_table_and_covariates(cohort):
+def test_population_table_and_covariates(cohort, tmp_path):
     path, _ = cohort
     code, out, err = _run(
         [
@@ -147,6 +147,8 @@ def test_population_table_and_covariates(cohort):
             "bmi",
             "--quantities",
             "F_hz",
+            "--figures",
+            tmp_path / "figs",
         ]
     )
     assert code == 0, err
@@ -154,6 +156,8 @@ def test_population_table_and_covariates(cohort):
     assert "paired t" in out
     assert "coefficient of gender[Male]" in out
     assert "coefficient of bmi" in out
+    names = sorted(p.stem.split("_")[0] for p in (tmp_path / "figs").glob("*.png"))
+    assert names == ["densities", "densities", "forest", "forest", "overview"]
 
 
 def test_population_recovers_a_known_change(tmp_path):
@@ -339,6 +343,48 @@ def test_db_population_matches_myoton_on_the_same_visit(stored, tmp_path):
         assert a[side]["mean_change"]["mean"] == pytest.approx(
             b[side]["mean_change"]["mean"], abs=0.05 * b[side]["mean_change"]["sd"]
         )
+
+
+def test_db_population_covariates_from_an_export(stored):
+    folder = stored.parent
+    code, out, err = _run(
+        [
+            "db",
+            "population",
+            "--db",
+            stored,
+            "--reference",
+            "Prone",
+            "--loaded",
+            "Sit.",
+            "--quantities",
+            "F_hz",
+            "--covariates",
+            "gender",
+            "--info",
+            folder / "visit0.csv",
+            "--json",
+        ]
+    )
+    assert code == 0, err
+    for r in json.loads(out)["population"]:
+        assert [c["name"] for c in r["covariates"]] == ["gender[Male]"]
+    code, _, err = _run(
+        [
+            "db",
+            "population",
+            "--db",
+            stored,
+            "--reference",
+            "Prone",
+            "--loaded",
+            "Sit.",
+            "--covariates",
+            "bmi",
+        ]
+    )
+    assert code == 2
+    assert "--info" in err
 
 
 def test_db_population_side_and_errors(stored):

@@ -84,6 +84,7 @@ from ..inference.sampling import (
     sample,
     summarize,
 )
+from ..vocabulary import summary_frame
 
 __all__ = [
     "MDC_FACTOR",
@@ -173,6 +174,10 @@ class VarianceComponents(NamedTuple):
             "mdc95": summarize(self.mdc95()),
             "between_sd": summarize(np.sqrt(self.sigma2_between)),
         }
+
+    def summary(self):
+        """:meth:`summaries` as a table, one row per quantity (``pandas.DataFrame``)."""
+        return summary_frame(self.summaries())
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly: the summaries, the counts and the diagnostics."""

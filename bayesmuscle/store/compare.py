@@ -122,6 +122,10 @@ class Comparison(NamedTuple):
         rows = [key | c.to_row() for c in self.changes.values()]
         return pd.DataFrame(rows, index=pd.Index(list(self.changes), name="quantity"))
 
+    def summary(self):
+        """The comparison's table (:meth:`to_frame`)."""
+        return self.to_frame()
+
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``bayesmuscle db compare --json``.
 

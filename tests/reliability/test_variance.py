@@ -71,6 +71,8 @@ def test_point_estimates_agree_with_pingouin(n, k, seed):
     y, subj, occ = _balanced(rng, n, k)
     vc = variance_components(y, subj, occ, rng=seed)
     s = vc.summaries()
+    table = vc.summary()
+    assert list(table.index) == list(s) and table.loc["sem", "mean"] == s["sem"].mean
     df = pd.DataFrame({"s": subj, "o": occ, "y": y})
     icc = pg.intraclass_corr(df, targets="s", raters="o", ratings="y").set_index("Type")["ICC"]
     icc2 = icc.get("ICC(A,1)", icc.get("ICC2"))

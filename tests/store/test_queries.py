@@ -86,6 +86,7 @@ def test_session_lookup_by_prefix(db, scans):
     assert frame.loc["Pi_T", "p_change"] == change.p_change
     assert frame.loc["Pi_T", "ratio_hdi95_low"] == change.ratio.hdi_low
     assert frame.loc["Pi_T", "from_mean"] == change.from_summary.mean
+    assert cmp_.summary().equals(frame)
     for a, b, message in [
         ("2024-05-01", "2024-05-08", "matches 2 sessions"),
         ("2024-06", "2024-05-08", "no session of this muscle matches"),

@@ -123,6 +123,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     _register_export(dbsub)
     _register_compare(dbsub)
     _register_fatigue(dbsub)
+    from .db_trend import register as _register_trend
+
+    _register_trend(dbsub)
     _register_check(dbsub)
 
 

@@ -13,8 +13,9 @@ import numpy as np
 
 if TYPE_CHECKING:
     from .posterior import FatigueResult
+    from .trend import TrendResult
 
-__all__ = ["plot_fatigue_fit"]
+__all__ = ["plot_fatigue_fit", "plot_trend"]
 
 
 def plot_fatigue_fit(result: FatigueResult, *, level: float = 0.9):
@@ -123,4 +124,57 @@ def plot_fatigue_fit(result: FatigueResult, *, level: float = 0.9):
         ax_e.set_title("Endurance function")
         ax_e.grid(True, which="both", alpha=0.3)
         ax_e.legend(loc="upper right")
+    return fig
+
+
+def plot_trend(result: TrendResult):
+    """The trend of a quantity over sessions: observations, filtered and smoothed bands, forecast.
+
+    Parameters
+    ----------
+    result : TrendResult
+        From :func:`bayesmuscle.fatigue.trend.fit_trend`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from ..plots import new_figure
+
+    fig = new_figure(width_in=9.0, height_in=4.2)
+    ax = fig.subplots()
+    t = result.t_days
+    obs = np.exp(result.y)
+    ax.errorbar(
+        t,
+        obs,
+        yerr=obs * result.y_sd,
+        fmt="o",
+        color="k",
+        ms=4,
+        capsize=2,
+        label="sessions (± 1 sd)",
+    )
+    fm, flo, fhi = result.band("filtered")
+    sm, slo, shi = result.band("smoothed")
+    ax.plot(t, fm, color="tab:orange", lw=1.2, ls="--", label="filtered")
+    ax.fill_between(t, flo, fhi, color="tab:orange", alpha=0.15)
+    ax.plot(t, sm, color="tab:blue", lw=1.8, label="smoothed, 95 % band")
+    ax.fill_between(t, slo, shi, color="tab:blue", alpha=0.25)
+    fd = t[-1] + result.forecast_days
+    z = 1.959963984540054
+    ax.plot(fd, np.exp(result.forecast_mean), color="tab:green", lw=1.5, label="forecast")
+    ax.fill_between(
+        fd,
+        np.exp(result.forecast_mean - z * result.forecast_sd),
+        np.exp(result.forecast_mean + z * result.forecast_sd),
+        color="tab:green",
+        alpha=0.15,
+    )
+    ax.axhline(np.exp(result.baseline_mean), color="gray", lw=1, ls=":", label="baseline")
+    ax.set_xlabel(f"days since {result.t0:%Y-%m-%d}")
+    ax.set_ylabel(result.quantity)
+    ax.set_title(result.message, fontsize=9)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
     return fig

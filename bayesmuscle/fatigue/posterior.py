@@ -114,7 +114,9 @@ from .probes import (
     read_manifest,
     simulate_probe_manifest,
 )
+from .identify import Identifiability, identifiability
 from .series import EnduranceTrials, ProbeSeries, read_endurance
+from .wls import fit_wls
 
 __all__ = [
     "DEFAULT_REST_MULTIPLIER",
@@ -359,8 +361,15 @@ def _note(prior_only: tuple[str, ...]) -> str | None:
     return "; ".join(parts)
 
 
-def _start(data: _Data, prior: FatiguePrior, log_prob) -> NDArray:
-    """Best of a small grid around the prior medians, Pi_T_max from the first probe."""
+def _start(
+    data: _Data,
+    prior: FatiguePrior,
+    log_prob,
+    probes: ProbeSeries | ProbePosteriors | None = None,
+    endurance: EnduranceTrials | None = None,
+) -> NDArray:
+    """Best of a small grid around the prior medians (Pi_T_max from the first probe)
+    and of the weighted least-squares optimum (:func:`~bayesmuscle.fatigue.wls.fit_wls`)."""
     loc, sc = prior.location(), prior.scale()
     first = float(np.expm1(data.y[0]) if data.log1p else data.y[0])
     pos = np.expm1(data.y) if data.log1p else data.y
@@ -373,6 +382,14 @@ def _start(data: _Data, prior: FatiguePrior, log_prob) -> NDArray:
     cand = np.repeat(base[None], grid.shape[0], axis=0)
     cand[:, 1:4] += grid * sc[1:4]
     cand = _sampled_from_normal(cand)
+    if isinstance(probes, ProbeSeries):
+        # the least-squares optimum: the posterior mode is near it whenever the data
+        # inform the curves, however far from the prior medians the truth lies
+        try:
+            w = fit_wls(probes, endurance, reference=loc, et_sd=prior.endurance_log_sd)
+            cand = np.vstack([cand, _sampled_from_normal(w.phi[None])])
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+            pass
     lp = log_prob(cand)
     if not np.any(np.isfinite(lp)):
         return _sampled_from_normal(loc)
@@ -478,6 +495,10 @@ class FatigueResult(NamedTuple):
         The per-probe posteriors when fitted from tap recordings.
     seed : int or None
         Seed of the run (if given as an int).
+    identifiability : Identifiability or None
+        Posterior contraction of each parameter and the correlation of ``tau_F_s``
+        and ``tau_R_s`` (:mod:`~bayesmuscle.fatigue.identify`), with warnings where
+        the protocol does not separate fatigue from recovery.
     """
 
     idata: Any
@@ -490,6 +511,7 @@ class FatigueResult(NamedTuple):
     n_trials: int
     probes: ProbePosteriors | None = None
     seed: int | None = None
+    identifiability: Identifiability | None = None
 
     @property
     def converged(self) -> bool:
@@ -504,12 +526,20 @@ class FatigueResult(NamedTuple):
         """The JSON object of ``bayesmuscle fatigue fit --json``.
 
         ``{"Pi_T_max": SUMMARY, "c_inf": .., "tau_F_s": .., "tau_R_s": .., "b0_s": ..,
-        "b1": .., "diagnostics": {..}, "prior_only": [names], "note": str | null}``.
+        "b1": .., "diagnostics": {..}, "prior_only": [names], "note": str | null,
+        "identifiability": {"contraction": {..}, "correlation_tau_F_tau_R": ..,
+        "separable": bool, "messages": [..]}}``; each SUMMARY also has the posterior
+        ``"median"`` (the point estimate of choice for the skewed time constants).
         """
-        out: dict[str, Any] = {n: self.summaries[n].to_dict() for n in FATIGUE_PARAMETERS}
+        out: dict[str, Any] = {}
+        for n in FATIGUE_PARAMETERS:
+            out[n] = self.summaries[n].to_dict()
+            out[n]["median"] = float(np.median(self.draws(n)))
         out["diagnostics"] = self.diagnostics.to_dict()
         out["prior_only"] = list(self.prior_only)
         out["note"] = self.note
+        if self.identifiability is not None:
+            out["identifiability"] = self.identifiability.to_dict()
         return out
 
 
@@ -521,6 +551,7 @@ def fit_fatigue(
     config: SamplerConfig | None = None,
     n_grid: int = 200,
     rng: RNGLike = None,
+    warn_identifiability: bool = True,
 ) -> FatigueResult:
     r"""Posterior of ``(Pi_T_max, c_inf, tau_F_s, tau_R_s, b0_s, b1)`` (module docstring).
 
@@ -541,6 +572,10 @@ def fit_fatigue(
         Points of the capacity curve ``c`` stored in the posterior (plus the probe
         times), from the first to the last probe.
     rng : numpy.random.Generator, int or None
+    warn_identifiability : bool, default True
+        Issue an :class:`~bayesmuscle.fatigue.identify.IdentifiabilityWarning` when
+        the protocol does not separate fatigue from recovery (the messages are in
+        ``result.identifiability`` and ``result.note`` either way).
 
     Returns
     -------
@@ -556,7 +591,7 @@ def fit_fatigue(
     gen = as_generator(rng)
     data = _data(probes, endurance, prior)
     log_prob = _log_posterior_factory(data, prior)
-    x0 = _start(data, prior, log_prob)
+    x0 = _start(data, prior, log_prob, probes, endurance)
     start, approximation = _approximation(log_prob, x0, prior, cfg, gen)
     res = sample(
         log_prob,
@@ -623,7 +658,10 @@ def fit_fatigue(
     if data.log1p:
         coords["probe2"] = np.arange(t.size)
     prior_only = _prior_only(data)
+    ident = identifiability(nat, prior, prior_only=prior_only, warn=warn_identifiability)
     note = _note(prior_only)
+    if ident.messages:
+        note = "; ".join([*([note] if note else []), *ident.messages])
     idata = to_inference_data(
         res,
         transform=transform,
@@ -655,6 +693,7 @@ def fit_fatigue(
         int(data.load.size),
         probes if isinstance(probes, ProbePosteriors) else None,
         seed,
+        ident,
     )
 
 

@@ -29,30 +29,39 @@ Parameters and the sampled space
 
 Priors (:class:`FatiguePrior`; independent normals of the log/logit transforms)
     ============  ==============================  ===========  ======================
-    parameter     median                          sd           prior
+    parameter     median                          sd           95 % prior interval
     ============  ==============================  ===========  ======================
-    Pi_T_max      3                               1.0 (ln)     log-normal
-    c_inf         0.0858                          1.0 (logit)  logit-normal
-    tau_F_s       94.3 s                          0.6 (ln)     log-normal
-    tau_R_s       73.3 s                          0.7 (ln)     log-normal
-    b0_s          21.92 s                         0.5 (ln)     log-normal
-    b1            -1.98                           0.25 (ln -)  -b1 log-normal
+    Pi_T_max      3                               1.5 (ln)     0.16-57
+    c_inf         0.25                            1.4 (logit)  0.02-0.85
+    tau_F_s       94.3 s                          0.8 (ln)     20-450 s
+    tau_R_s       73.3 s                          1.2 (ln)     7-770 s
+    b0_s          21.92 s                         0.6 (ln)     7-71 s
+    b1            -1.98                           0.3 (ln -)   -3.6 to -1.1
     ============  ==============================  ===========  ======================
 
-    The medians are the published neighbours for the "general" joint region:
-    ``c_inf = R/(F+R)``, ``tau_F_s = 1/(F+R)`` and ``tau_R_s = 1/(r R)`` of the
-    three-compartment model with Frey-Law et al.'s (2012) ``(F, R) = (0.00970,
-    0.00091)/s`` and the rest-recovery multiplier ``r = 15`` of Looft et al. (2018)
-    (their value for ankle, knee and elbow; the original ``r = 1`` makes rest
-    recovery 10-30 times too slow, which is why they introduced it), through
+    Medians. ``tau_F_s = 1/(F+R)`` and ``tau_R_s = 1/(r R)`` of the three-compartment
+    model with Frey-Law et al.'s (2012) "general" ``(F, R) = (0.00970, 0.00091)/s``
+    and the rest-recovery multiplier ``r = 15`` of Looft et al. (2018) (their value
+    for ankle, knee and elbow; the original ``r = 1`` makes rest recovery 10-30 times
+    too slow, which is why they introduced it), through
     :meth:`FatigueCurves.for_joint`; ``(b0_s, b1)`` is Frey-Law & Avin's (2010)
-    general power law. The widths are weakly informative: they span the spread
-    of the per-joint values several times over (95 % prior intervals: ``Pi_T_max``
-    0.4-21, ``c_inf`` 0.013-0.40, ``tau_F_s`` 29-305 s, ``tau_R_s`` 19-289 s,
-    ``b0_s`` 8-58 s, ``b1`` -3.2 to -1.2, against per-joint ``tau_F_s`` 50-155 s,
-    ``b0_s`` 15-35 s and ``b1`` -2.3 to -1.6). :meth:`FatiguePrior.for_joint`
-    centres them on another joint; every number can be overridden. For numerical
-    safety the support is truncated at 12 prior sd from the median (mass
+    general power law. ``c_inf`` is *not* the three-compartment ``R/(F+R)`` (0.04-0.14
+    per joint): that number is fitted to endurance times of submaximal holds, while
+    a sustained maximal effort is commonly reported to level off at roughly 20-40 %
+    of the fresh MVC after a few minutes; 0.25 sits between the two.
+
+    Widths (weakly informative). Each 95 % interval spans the published per-joint
+    values several times over (per joint: ``tau_F_s`` 50-155 s, ``tau_R_s`` 45-115 s
+    with Looft's ``r`` and 600-1700 s with ``r = 1``, ``b0_s`` 15-35 s, ``b1`` -2.3 to
+    -1.6), so that a protocol that informs a parameter is not pulled towards the
+    "general" joint: ``tau_R_s``'s interval reaches the ``r = 1`` values,
+    ``c_inf``'s covers the three-compartment and the sustained-MVC plateaus, and
+    ``Pi_T_max`` (always well measured by the first probes) is nearly flat. Wider
+    priors cost nothing where the data inform a parameter and are honest where
+    they do not (the fit then says so, :mod:`~bayesmuscle.fatigue.identify`).
+    :meth:`FatiguePrior.for_joint` centres ``tau_F_s``, ``tau_R_s``, ``b0_s`` and
+    ``b1`` on another joint; every number can be overridden. For numerical safety
+    the support is truncated at 12 prior sd from the median (mass
     :math:`< 10^{-32}`).
 """
 
@@ -69,6 +78,7 @@ from .._random import RNGLike, as_generator
 from .capacity import ENDURANCE_POWER_LAW, REST_RECOVERY_MULTIPLIER, FatigueCurves
 
 __all__ = [
+    "DEFAULT_C_INF",
     "DEFAULT_REST_MULTIPLIER",
     "FATIGUE_PARAMETERS",
     "FatiguePrior",
@@ -129,6 +139,10 @@ def reference_curves(joint: str = "general", *, r: float | None = None) -> Fatig
 
 _GENERAL = reference_curves("general")
 
+#: Prior median of ``c_inf`` (module docstring: between the three-compartment
+#: ``R/(F+R)`` and the plateau of a sustained maximal effort).
+DEFAULT_C_INF = 0.25
+
 
 @dataclass(frozen=True)
 class FatiguePrior:
@@ -140,17 +154,17 @@ class FatiguePrior:
 
     Parameters
     ----------
-    Pi_T_max : (float, float), default (3.0, 1.0)
+    Pi_T_max : (float, float), default (3.0, 1.5)
         Median (dimensionless, ``> 0``) and sd of :math:`\ln\Pi_{T,max}`.
-    c_inf : (float, float), default (0.0858, 1.0)
+    c_inf : (float, float), default (0.25, 1.4)
         Median (in ``(0, 1)``) and sd of :math:`\operatorname{logit} c_\infty`.
-    tau_F_s : (float, float), default (94.3, 0.6)
+    tau_F_s : (float, float), default (94.3, 0.8)
         Median [s] and sd of :math:`\ln\tau_F`.
-    tau_R_s : (float, float), default (73.3, 0.7)
+    tau_R_s : (float, float), default (73.3, 1.2)
         Median [s] and sd of :math:`\ln\tau_R`.
-    b0_s : (float, float), default (21.92, 0.5)
+    b0_s : (float, float), default (21.92, 0.6)
         Median [s] and sd of :math:`\ln b_0`.
-    b1 : (float, float), default (-1.98, 0.25)
+    b1 : (float, float), default (-1.98, 0.3)
         Median (``< 0``) and sd of :math:`\ln(-b_1)`.
     endurance_log_sd : float, default 0.08
         Log-scale scatter ``s`` of endurance trials about :math:`b_0 u^{b_1}` (fixed,
@@ -164,12 +178,12 @@ class FatiguePrior:
     (60.0, 0.5)
     """
 
-    Pi_T_max: tuple[float, float] = (3.0, 1.0)
-    c_inf: tuple[float, float] = (_GENERAL.c_inf, 1.0)
-    tau_F_s: tuple[float, float] = (_GENERAL.tau_F_s, 0.6)
-    tau_R_s: tuple[float, float] = (_GENERAL.tau_R_s, 0.7)
-    b0_s: tuple[float, float] = (_GENERAL.b0_s, 0.5)
-    b1: tuple[float, float] = (_GENERAL.b1, 0.25)
+    Pi_T_max: tuple[float, float] = (3.0, 1.5)
+    c_inf: tuple[float, float] = (DEFAULT_C_INF, 1.4)
+    tau_F_s: tuple[float, float] = (_GENERAL.tau_F_s, 0.8)
+    tau_R_s: tuple[float, float] = (_GENERAL.tau_R_s, 1.2)
+    b0_s: tuple[float, float] = (_GENERAL.b0_s, 0.6)
+    b1: tuple[float, float] = (_GENERAL.b1, 0.3)
     endurance_log_sd: float = 0.08
 
     def __post_init__(self) -> None:
@@ -191,6 +205,9 @@ class FatiguePrior:
     def for_joint(cls, joint: str, *, r: float | None = None, **overrides: Any) -> FatiguePrior:
         """Priors centred on a joint region's published numbers (default widths).
 
+        ``tau_F_s``, ``tau_R_s``, ``b0_s`` and ``b1`` follow the joint; ``c_inf``
+        keeps :data:`DEFAULT_C_INF` (module docstring).
+
         Parameters
         ----------
         joint : str
@@ -209,7 +226,6 @@ class FatiguePrior:
         cv = reference_curves(joint, r=r)
         base = cls()
         fields = {
-            "c_inf": (cv.c_inf, base.c_inf[1]),
             "tau_F_s": (cv.tau_F_s, base.tau_F_s[1]),
             "tau_R_s": (cv.tau_R_s, base.tau_R_s[1]),
             "b0_s": (cv.b0_s, base.b0_s[1]),

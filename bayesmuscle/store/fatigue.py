@@ -22,7 +22,16 @@ from ..errors import InputError
 from .names import _time_key
 from .queries import History, history
 
-__all__ = ["HistorySeries", "fit_history_fatigue", "history_series"]
+__all__ = [
+    "TREND_QUANTITIES",
+    "HistorySeries",
+    "fit_history_fatigue",
+    "history_series",
+    "history_trend",
+]
+
+#: Quantities ``db trend`` follows: the analyses' Pi_T, the device conditions' F and S.
+TREND_QUANTITIES = ("Pi_T", "F_hz", "S_n_per_m")
 
 
 class HistorySeries(NamedTuple):
@@ -149,3 +158,93 @@ def fit_history_fatigue(
         )
     probes = ProbeSeries(series.time_s, act, series.mean, series.sd, source=where)
     return fit_fatigue(probes, endurance, rng=rng, **fit_kwargs)
+
+
+def _device_series(hist: History, quantity: str) -> tuple[list[str], list[float], list[float]]:
+    """Sessions, posterior means and sds of a device quantity over the stored conditions."""
+    sessions, means, sds = [], [], []
+    for r in hist.rows:
+        v = (r.quantities or {}).get(quantity) if r.kind == "condition" else None
+        if v is None or not v.dof > 2:
+            continue
+        post = v.posterior
+        sessions.append(r.session)
+        means.append(float(post.mean))
+        sds.append(float(post.sd))
+    return sessions, means, sds
+
+
+def history_trend(
+    db: str | os.PathLike[str],
+    subject: str,
+    muscle: str,
+    *,
+    quantity: str = "Pi_T",
+    side: str | None = None,
+    model: str | None = None,
+    source: str | None = None,
+    load=None,
+    tolerance: float = 0.02,
+):
+    r"""The fatigue trend of a muscle over its stored sessions, with a recovery forecast.
+
+    The per-session posterior (mean, sd) of ``Pi_T`` (the latest analysis of each
+    session) or of the device's ``F_hz`` / ``S_n_per_m`` (its stored conditions) is
+    the measurement of a state-space model over sessions
+    (:func:`bayesmuscle.fatigue.trend.fit_trend`), driven by the training ``load``.
+
+    Parameters
+    ----------
+    db : str or path-like
+    subject, muscle : str
+    quantity : {"Pi_T", "F_hz", "S_n_per_m"}, default "Pi_T"
+    side, model, source : str, optional
+        As in :func:`history`.
+    load : TrainingLoad, optional
+        From :func:`bayesmuscle.fatigue.trend.read_load`.
+    tolerance : float, default 0.02
+        Relative deviation counted as back at baseline.
+
+    Returns
+    -------
+    bayesmuscle.fatigue.trend.TrendResult
+
+    Raises
+    ------
+    InputError
+        Unknown subject or muscle (from :func:`history`), fewer than 3 sessions with
+        the quantity.
+    """
+    from ..fatigue.trend import fit_trend, session_times
+
+    if quantity not in TREND_QUANTITIES:
+        raise InputError(
+            "quantity",
+            f"{quantity!r} cannot be trended",
+            f"choose one of {', '.join(TREND_QUANTITIES)}",
+        )
+    hist = history(db, subject, muscle, side=side, model=model, source=source)
+    if quantity == "Pi_T":
+        hs = history_series(hist, "Pi_T")
+        sessions, means, sds = list(hs.sessions), hs.mean.tolist(), hs.sd.tolist()
+    else:
+        sessions, means, sds = _device_series(hist, quantity)
+    where = f"{subject} {muscle} history"
+    if len(sessions) < 3:
+        raise InputError(
+            where,
+            f"only {len(sessions)} session(s) with {quantity}",
+            "a trend needs at least 3 analysed sessions"
+            + (" (device conditions with 4 or more taps)" if quantity != "Pi_T" else ""),
+        )
+    order = np.argsort([_time_key(s) for s in sessions], kind="stable")
+    sessions = [sessions[i] for i in order]
+    return fit_trend(
+        session_times(tuple(sessions)),
+        np.array(means)[order],
+        np.array(sds)[order],
+        quantity=quantity,
+        sessions=tuple(sessions),
+        load=load,
+        tolerance=tolerance,
+    )

@@ -13,6 +13,7 @@ from bayesmuscle.fatigue.posterior import (
     FatiguePrior,
     reference_curves,
 )
+from bayesmuscle.fatigue.prior import DEFAULT_C_INF
 from tests.fatigue.helpers import RTOL_CLOSED
 
 ATOL_DENSITY = 1e-8  # quadrature of a normalised prior density
@@ -21,7 +22,8 @@ ATOL_DENSITY = 1e-8  # quadrature of a normalised prior density
 def test_prior_is_centred_on_published_neighbours():
     prior = FatiguePrior()
     F, R, r = 0.00970, 0.00091, 15.0  # Frey-Law 2012 general, Looft 2018 multiplier
-    assert prior.c_inf[0] == pytest.approx(R / (F + R), rel=RTOL_CLOSED)
+    # c_inf sits between the three-compartment R/(F+R) and a sustained-MVC plateau
+    assert R / (F + R) < prior.c_inf[0] == DEFAULT_C_INF < 0.4
     assert prior.tau_F_s[0] == pytest.approx(1 / (F + R), rel=RTOL_CLOSED)
     assert prior.tau_R_s[0] == pytest.approx(1 / (r * R), rel=RTOL_CLOSED)
     assert (prior.b0_s[0], prior.b1[0]) == (21.92, -1.98)  # Frey-Law & Avin 2010 general
@@ -69,3 +71,17 @@ def test_prior_density_is_the_stated_logit_normal_and_log_normals():
     big = prior.sample(4000, rng=1)
     assert np.median(big["tau_F_s"]) == pytest.approx(prior.tau_F_s[0], rel=0.05)
     assert np.all(big["b1"] < 0) and np.all((big["c_inf"] > 0) & (big["c_inf"] < 1))
+
+
+def test_prior_intervals_are_the_documented_weakly_informative_ones():
+    # the 95 % intervals the module docstring states (rounded as printed there)
+    prior = FatiguePrior()
+    z = stats.norm.ppf(0.975)
+    lo = prior.location() - z * prior.scale()
+    hi = prior.location() + z * prior.scale()
+    tau_f = np.exp([lo[2], hi[2]])
+    tau_r = np.exp([lo[3], hi[3]])
+    assert tau_f[0] < 50 and tau_f[1] > 155  # spans every joint's 1/(F+R)
+    assert tau_r[0] < 45 and tau_r[1] > 600  # Looft's r and (almost) r = 1
+    c = 1 / (1 + np.exp(-np.array([lo[1], hi[1]])))
+    assert c[0] < 0.04 and c[1] > 0.6  # three-compartment values and MVC plateaus

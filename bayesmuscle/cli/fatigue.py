@@ -16,6 +16,19 @@ SUMMARY is ``{"mean": .., "sd": .., "hdi95": [low, high]}``. ``prior_only`` list
 parameters the data do not inform (without endurance trials ``b0_s`` and ``b1``: their
 summaries are then their priors), ``note`` says why.
 
+``bayesmuscle fatigue design --hold-s 120 --rest-s 780 --probes 28 [--duty ON/OFF]
+[--probe-sd 0.05] [--min-gap-s 5] [--loads 0.3,0.5,0.7,0.9] [--joint J] [--json]
+[--out SERIES_PLAN.csv]`` proposes probe times for a planned protocol by the expected
+posterior sd of ``tau_F_s`` and ``tau_R_s``
+(:func:`~bayesmuscle.fatigue.design.design_probes`); with ``--json``::
+
+    {"time_s": [..], "activation": [..], "n_probes": N,
+     "expected_sd": {"Pi_T_max": .., "c_inf": .., "tau_F_s": .., "tau_R_s": .., ..},
+     "baseline": {"time_s": [..], "expected_sd": {..}}, "criterion_path": [..]}
+
+(sds of the logs: relative sds of the positive parameters; ``baseline`` is the evenly
+spaced schedule of the same budget).
+
 ``bayesmuscle fatigue simulate --out DIR`` writes ``SERIES.csv`` (the issue-6
 protocol: a 2-min maximal hold probed every 10 s, rest to 15 min), ``ENDURANCE.csv``
 and ``truth.json`` from given parameters; with ``--taps K`` also tap recordings of
@@ -91,6 +104,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     actions.required = True
     _register_fit(actions)
     _register_simulate(actions)
+    _register_design(actions)
 
 
 def _register_fit(actions: argparse._SubParsersAction) -> None:
@@ -213,6 +227,138 @@ def _register_simulate(actions: argparse._SubParsersAction) -> None:
     add_seed(p)
     add_json(p)
     p.set_defaults(func=run_simulate)
+
+
+def _register_design(actions: argparse._SubParsersAction) -> None:
+    p = actions.add_parser(
+        "design",
+        help="propose probe times for a planned hold and rest (expected sd of tau_F_s, tau_R_s)",
+        description=(
+            "Propose the probe times of a planned protocol: a maximal hold (or, with\n"
+            "--duty, intermittent maximal efforts) of --hold-s seconds, then a rest of\n"
+            "--rest-s seconds, with --probes probes in all. The times are chosen greedily\n"
+            "to minimise the expected posterior variance of ln tau_F_s + ln tau_R_s\n"
+            "(Laplace approximation at the prior's median and a few prior draws, probe sd\n"
+            "--probe-sd relative). Prints the schedule and its expected relative sds\n"
+            "against evenly spaced probes; --out writes it as a SERIES.csv template\n"
+            "(Pi_T_mean and Pi_T_sd to be filled in: written as 0 and 1)."
+        ),
+        epilog=example(
+            "bayesmuscle fatigue design --hold-s 120 --rest-s 780 --probes 28\n"
+            "bayesmuscle fatigue design --hold-s 180 --duty 10/5 --rest-s 600 --probes 40 --json"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--hold-s", type=float, required=True, help="planned effort phase [s]")
+    p.add_argument("--rest-s", type=float, required=True, help="planned rest after it [s]")
+    p.add_argument("--probes", type=int, required=True, help="probe budget (all probes)")
+    p.add_argument(
+        "--duty",
+        metavar="ON/OFF",
+        help="intermittent efforts: seconds on and off, e.g. 10/5 (default: sustained)",
+    )
+    p.add_argument(
+        "--effort", type=float, default=1.0, help="effort of the on phases, 0..1 (default 1)"
+    )
+    p.add_argument(
+        "--probe-sd", type=float, default=0.05, help="relative sd of a probe (default 0.05)"
+    )
+    p.add_argument(
+        "--min-gap-s",
+        type=float,
+        default=5.0,
+        help="shortest time between probes [s] (default 5)",
+    )
+    p.add_argument(
+        "--loads",
+        default=None,
+        help="relative loads of planned endurance trials, e.g. 0.3,0.5,0.7,0.9",
+    )
+    p.add_argument(
+        "--joint",
+        choices=tuple(ENDURANCE_POWER_LAW),
+        default="general",
+        help="centre the prior on this joint region (default general)",
+    )
+    p.add_argument("--out", metavar="SERIES_PLAN.csv", help="write the schedule as a template")
+    add_seed(p)
+    add_json(p)
+    p.set_defaults(func=run_design)
+
+
+def _duty(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    try:
+        on, off = (float(v) for v in text.split("/"))
+    except ValueError:
+        raise InputError(
+            "--duty", f"{text!r} is not ON/OFF seconds", "give e.g. --duty 10/5"
+        ) from None
+    if not (on > 0 and off > 0):
+        raise InputError("--duty", "both phases must be positive", "give e.g. --duty 10/5")
+    return on, off
+
+
+def run_design(args: argparse.Namespace) -> int:
+    """Propose the probe times; print them (and write the template)."""
+    import numpy as np
+
+    from ..fatigue.design import design_probes
+    from ..fatigue.protocols import Protocol
+    from ..fatigue.series import ProbeSeries
+
+    for name, value in (("--hold-s", args.hold_s), ("--min-gap-s", args.min_gap_s)):
+        if not value > 0:
+            raise InputError(name, "must be positive", f"give e.g. {name} 120")
+    if not args.rest_s >= 0:
+        raise InputError("--rest-s", "must be >= 0", "give e.g. --rest-s 780")
+    if not args.probe_sd > 0:
+        raise InputError("--probe-sd", "must be positive", "give e.g. --probe-sd 0.05")
+    if not 0 < args.effort <= 1:
+        raise InputError("--effort", "must lie in (0, 1]", "give e.g. --effort 1")
+    out = _check_output(args.out, "--out") if args.out else None
+    duty = _duty(args.duty)
+    loads = None if args.loads is None else np.array(_loads(args.loads))
+    protocol = Protocol(
+        hold_s=args.hold_s,
+        probe_interval_s=args.min_gap_s,
+        rest_s=args.rest_s,
+        duty_on_s=None if duty is None else duty[0],
+        duty_off_s=None if duty is None else duty[1],
+        effort=args.effort,
+    )
+    try:
+        res = design_probes(
+            protocol,
+            args.probes,
+            min_gap_s=args.min_gap_s,
+            probe_rel_sd=args.probe_sd,
+            prior=FatiguePrior.for_joint(args.joint),
+            loads=loads,
+            rng=args.seed,
+        )
+    except ValueError as exc:
+        raise InputError("--probes", str(exc), "give a larger --probes budget") from None
+    if out is not None:
+        n = res.time_s.size
+        write_series(
+            out, ProbeSeries(res.time_s, res.activation, np.zeros(n), np.ones(n), source="design")
+        )
+    if args.json:
+        print_json(res.to_dict())
+        return 0
+    rows = [[f"{t:g}", f"{u:g}"] for t, u in zip(res.time_s, res.activation, strict=True)]
+    print(format_table(rows, ["time [s]", "activation"]))
+    e, b = res.expected_sd, res.baseline_sd
+    print(
+        f"expected relative sd: tau_F_s {100 * e['tau_F_s']:.1f} %, tau_R_s "
+        f"{100 * e['tau_R_s']:.1f} % (evenly spaced: {100 * b['tau_F_s']:.1f} %, "
+        f"{100 * b['tau_R_s']:.1f} %)"
+    )
+    if out is not None:
+        print(f"wrote {out}")
+    return 0
 
 
 # ---------------------------------------------------------------------------

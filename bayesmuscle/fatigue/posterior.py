@@ -93,6 +93,7 @@ from ..inference.sampling import (
 )
 from ..recording import DEFAULT_TAP_DURATION_S
 from .capacity import EXACT_LOAD_RANGE, FatigueCurves, capacity_law, simulate_capacity
+from .identify import Identifiability, identifiability
 from .plot import plot_fatigue_fit
 from .prior import (
     _LN_2PI,
@@ -114,7 +115,6 @@ from .probes import (
     read_manifest,
     simulate_probe_manifest,
 )
-from .identify import Identifiability, identifiability
 from .series import EnduranceTrials, ProbeSeries, read_endurance
 from .wls import fit_wls
 
@@ -368,8 +368,11 @@ def _start(
     probes: ProbeSeries | ProbePosteriors | None = None,
     endurance: EnduranceTrials | None = None,
 ) -> NDArray:
-    """Best of a small grid around the prior medians (Pi_T_max from the first probe)
-    and of the weighted least-squares optimum (:func:`~bayesmuscle.fatigue.wls.fit_wls`)."""
+    """Best start of a grid around the prior medians and the least-squares optimum.
+
+    The grid is centred on the prior medians with ``Pi_T_max`` from the first probe;
+    the optimum is :func:`~bayesmuscle.fatigue.wls.fit_wls`'s (series only).
+    """
     loc, sc = prior.location(), prior.scale()
     first = float(np.expm1(data.y[0]) if data.log1p else data.y[0])
     pos = np.expm1(data.y) if data.log1p else data.y

@@ -63,6 +63,9 @@ _Z95 = 1.959963984540054
 _PRIOR_LN_TAU = (math.log(2.0), 1.0)
 _PRIOR_LN_Q = (math.log(0.05), 1.0)
 _PRIOR_LN_SD = (math.log(0.05), 1.0)
+#: Box of (ln tau_days, gain, ln q, ln sigma_day): 0.05-365 days, |gain| <= 10.
+_LOWER = np.array([math.log(0.05), -10.0, -12.0, -12.0])
+_UPPER = np.array([math.log(365.0), 10.0, 1.0, 1.0])
 
 
 class TrainingLoad(NamedTuple):
@@ -223,13 +226,67 @@ class TrendResult(NamedTuple):
 def _neg_log_post(
     x: NDArray, t: NDArray, y: NDArray, sd: NDArray, lt: NDArray, lv: NDArray, base: tuple
 ) -> float:
-    ln_tau, gain, ln_q, ln_sd = x
-    p = TrendParameters(math.exp(ln_tau), gain, math.exp(ln_q), math.exp(ln_sd))
+    ln_tau, gain, ln_q, ln_sd = np.clip(x, _LOWER, _UPPER)
+    p = TrendParameters(math.exp(ln_tau), float(gain), math.exp(ln_q), math.exp(ln_sd))
     ll = log_likelihood(y, t, sd, p, load_t_days=lt, load=lv, baseline_prior=base)
     lp = 0.0
     for v, (m, s) in ((ln_tau, _PRIOR_LN_TAU), (ln_q, _PRIOR_LN_Q), (ln_sd, _PRIOR_LN_SD)):
         lp += -0.5 * ((v - m) / s) ** 2
     return -(ll + lp)
+
+
+def _params(x: NDArray) -> TrendParameters:
+    ln_tau, gain, ln_q, ln_sd = np.clip(x, _LOWER, _UPPER)
+    return TrendParameters(math.exp(ln_tau), float(gain), math.exp(ln_q), math.exp(ln_sd))
+
+
+def _moments(p: TrendParameters, t, y, ys, lt, lv, base, fd) -> dict[str, Any]:
+    """(mean, sd) of the filtered and smoothed level, baseline, last deviation, forecast."""
+    ss = state_space(t, ys, p, load_t_days=lt, load=lv, baseline_prior=base)
+    kf = kalman_filter(y, ss)
+    ms, Ps = rts_smoother(kf, ss)
+    H = ss.H
+    a = np.exp(-fd / p.tau_days)
+    m, P = kf.m_filt[-1], kf.P_filt[-1]
+    fv = P[0, 0] + 2 * a * P[0, 1] + a * a * P[1, 1] + p.q**2 * (1 - a * a)
+    return {
+        "f": (kf.m_filt @ H, np.sqrt(np.einsum("i,kij,j->k", H, kf.P_filt, H))),
+        "s": (ms @ H, np.sqrt(np.einsum("i,kij,j->k", H, Ps, H))),
+        "b": (ms[-1, 0], math.sqrt(Ps[-1, 0, 0])),
+        "dev": (ms[-1, 1], math.sqrt(Ps[-1, 1, 1])),
+        "fc": (m[0] + a * m[1], np.sqrt(fv)),
+        "loglik": kf.log_likelihood,
+    }
+
+
+def _sigma_points(x_hat: NDArray, args: tuple) -> list[NDArray] | None:
+    """2d points x_hat ± sqrt(d) L e_i of the Laplace approximation (None if not concave)."""
+    d = x_hat.size
+    h = 1e-3
+    f0 = _neg_log_post(x_hat, *args)
+    Hm = np.zeros((d, d))
+    for i in range(d):
+        for j in range(i, d):
+            ei, ej = np.eye(d)[i] * h, np.eye(d)[j] * h
+            if i == j:
+                Hm[i, i] = (
+                    _neg_log_post(x_hat + ei, *args) - 2 * f0 + _neg_log_post(x_hat - ei, *args)
+                ) / h**2
+            else:
+                Hm[i, j] = Hm[j, i] = (
+                    _neg_log_post(x_hat + ei + ej, *args)
+                    - _neg_log_post(x_hat + ei - ej, *args)
+                    - _neg_log_post(x_hat - ei + ej, *args)
+                    + _neg_log_post(x_hat - ei - ej, *args)
+                ) / (4 * h * h)
+    w, V = np.linalg.eigh(0.5 * (Hm + Hm.T))
+    if not np.all(np.isfinite(w)) or w.max() <= 0:
+        return None
+    # directions of non-positive curvature (a parameter pinned at its box) get the
+    # prior's unit variance
+    var = np.where(w > 1e-8, 1.0 / np.maximum(w, 1e-8), 1.0)
+    L = V * np.sqrt(np.minimum(var, 4.0))
+    return [x_hat + s * math.sqrt(d) * L[:, i] for i in range(d) for s in (1.0, -1.0)]
 
 
 def fit_trend(
@@ -304,40 +361,53 @@ def fit_trend(
     else:
         lt, lv = np.zeros(0), np.zeros(0)
     base = (float(np.median(y)), 10.0)  # diffuse on the log scale (a factor e^10)
+    fitted = params is None
     if params is None:
         best = None
         for ln_tau in (math.log(1.0), math.log(5.0)):
             x0 = np.array([ln_tau, 0.0, _PRIOR_LN_Q[0], _PRIOR_LN_SD[0]])
             with np.errstate(all="ignore"):
-                sol = minimize(
-                    _neg_log_post,
-                    x0,
-                    args=(t, y, ys, lt, lv, base),
-                    method="L-BFGS-B",
-                    bounds=[(math.log(0.05), math.log(365.0)), (None, None), (-12, 1), (-12, 1)],
-                )
+                # BFGS, not L-BFGS-B: the latter's BLAS calls oversubscribe a busy
+                # machine (10x slower under load); the box is imposed by clipping
+                sol = minimize(_neg_log_post, x0, args=(t, y, ys, lt, lv, base), method="BFGS")
             if best is None or sol.fun < best.fun:
                 best = sol
         assert best is not None
-        ln_tau, gain, ln_q, ln_sd = best.x
+        ln_tau, gain, ln_q, ln_sd = np.clip(best.x, _LOWER, _UPPER)
         params = TrendParameters(math.exp(ln_tau), float(gain), math.exp(ln_q), math.exp(ln_sd))
-    ss = state_space(t, ys, params, load_t_days=lt, load=lv, baseline_prior=base)
-    kf = kalman_filter(y, ss)
-    ms, Ps = rts_smoother(kf, ss)
-    H = ss.H
-    f_mean = kf.m_filt @ H
-    f_sd = np.sqrt(np.einsum("i,kij,j->k", H, kf.P_filt, H))
-    s_mean = ms @ H
-    s_sd = np.sqrt(np.einsum("i,kij,j->k", H, Ps, H))
-    dev, dev_sd = float(ms[-1, 1]), float(math.sqrt(Ps[-1, 1, 1]))
-    b, b_sd = float(ms[-1, 0]), float(math.sqrt(Ps[-1, 0, 0]))
+    fd = np.linspace(0.0, float(horizon_days), 57)
+    args = (t, y, ys, lt, lv, base, fd)
+    centre = _moments(params, *args)
+    if fitted:
+        # the parameters' own uncertainty: a Laplace approximation of their posterior,
+        # integrated by 2d symmetric sigma points (the moments of the mixture)
+        x_hat = np.array(
+            [
+                math.log(params.tau_days),
+                params.gain,
+                math.log(params.q),
+                math.log(params.sigma_day),
+            ]
+        )
+        points = _sigma_points(x_hat, (t, y, ys, lt, lv, base))
+        parts = [centre] if points is None else [_moments(_params(x), *args) for x in points]
+    else:
+        parts = [centre]
+    mix = {}
+    for key in ("f", "s", "b", "dev", "fc"):
+        m = np.mean([p_[key][0] for p_ in parts], axis=0)
+        v = np.mean([p_[key][1] ** 2 + (p_[key][0] - m) ** 2 for p_ in parts], axis=0)
+        mix[key] = (m, np.sqrt(v))
+    dev = float(centre["dev"][0])
     tau = params.tau_days
     days = 0.0 if abs(dev) <= tolerance else tau * math.log(abs(dev) / tolerance)
-    fd = np.linspace(0.0, float(horizon_days), 57)
-    a = np.exp(-fd / tau)
-    P = kf.P_filt[-1]
-    fm = b + a * dev
-    fv = P[0, 0] + 2 * a * P[0, 1] + a * a * P[1, 1] + params.q**2 * (1 - a * a)
+    f_mean, f_sd = mix["f"]
+    s_mean, s_sd = mix["s"]
+    b, b_sd = float(mix["b"][0]), float(mix["b"][1])
+    dev_sd = float(mix["dev"][1])
+    dev = float(mix["dev"][0])
+    fm, fsd = mix["fc"]
+    loglik = centre["loglik"]
     labels = sessions if sessions is not None else tuple(w.isoformat() for w in when)
     return TrendResult(
         quantity,
@@ -354,12 +424,12 @@ def fit_trend(
         dev,
         dev_sd,
         params,
-        float(kf.log_likelihood),
+        float(loglik),
         float(days),
         float(tolerance),
         fd,
         fm,
-        np.sqrt(fv),
+        fsd,
         int(lv.size),
         t0,
     )

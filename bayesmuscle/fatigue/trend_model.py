@@ -159,7 +159,7 @@ class KalmanOutput(NamedTuple):
     m_filt: NDArray[np.float64]  # (n, 2) E[s_k | y_<=k]
     P_filt: NDArray[np.float64]  # (n, 2, 2)
     log_likelihood: float
-    """:math:`\\log p(y_1, ..., y_n)` (the first term with the diffuse baseline prior)."""
+    r""":math:`\log p(y_1, ..., y_n)` (the first term with the diffuse baseline prior)."""
 
 
 def kalman_filter(y: NDArray[np.float64], ss: StateSpace) -> KalmanOutput:
@@ -213,7 +213,7 @@ def log_likelihood(
     load: NDArray[np.float64] | None = None,
     baseline_prior: tuple[float, float] = (0.0, 1e3),
 ) -> float:
-    """:math:`\\log p(y)` of the model, the filter of :func:`kalman_filter` in scalars.
+    r""":math:`\log p(y)` of the model, the filter of :func:`kalman_filter` in scalars.
 
     The same recursion written out for the two-state model (no matrices), about ten
     times faster; used by the parameter fit. Tested equal to :func:`kalman_filter`.

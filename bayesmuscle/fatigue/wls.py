@@ -31,6 +31,7 @@ the given reference values and get no interval.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -184,6 +185,19 @@ def fit_wls(
     -------
     WLSFit
     """
+    # far from the optimum the curves' exponentials overflow harmlessly (to inf or
+    # 0) while the optimiser explores; the result is checked, not the path
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _fit_wls(series, endurance, reference, et_sd)
+
+
+def _fit_wls(
+    series: ProbeSeries,
+    endurance: EnduranceTrials | None,
+    reference: Sequence[float] | None,
+    et_sd: float,
+) -> WLSFit:
     from .prior import FatiguePrior  # the reference point only
 
     ref = np.asarray(FatiguePrior().location() if reference is None else reference, dtype=float)

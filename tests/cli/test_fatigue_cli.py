@@ -29,7 +29,8 @@ QUICK = SamplerConfig(
     progress=False,
     min_draws_per_chain=20,
 )
-KEYS = [*FATIGUE_PARAMETERS, "diagnostics", "prior_only", "note"]
+#: the JSON contract: the original keys, in order, then the added "identifiability"
+KEYS = [*FATIGUE_PARAMETERS, "diagnostics", "prior_only", "note", "identifiability"]
 SERIES_HEAD = "time_s,activation,Pi_T_mean,Pi_T_sd\n"
 
 
@@ -120,7 +121,7 @@ def test_fit_json_contract_with_and_without_endurance(sim, capsys, tmp_path):
     )
     assert list(d) == KEYS
     for name in FATIGUE_PARAMETERS:
-        assert set(d[name]) == {"mean", "sd", "hdi95"}
+        assert set(d[name]) == {"mean", "sd", "hdi95", "median"}
     assert d["prior_only"] == [] and d["note"] is None
     assert isinstance(d["diagnostics"]["converged"], bool)
     assert png.read_bytes()[:4] == b"\x89PNG"

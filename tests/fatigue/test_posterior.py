@@ -121,9 +121,9 @@ def test_fit_recovers_known_parameters(full_fit):
 
 def test_result_contract_and_inference_data(full_fit):
     d = full_fit.to_dict()
-    assert list(d) == [*FATIGUE_PARAMETERS, "diagnostics", "prior_only", "note"]
+    assert list(d) == [*FATIGUE_PARAMETERS, "diagnostics", "prior_only", "note", "identifiability"]
     for name in FATIGUE_PARAMETERS:
-        assert set(d[name]) == {"mean", "sd", "hdi95"} and len(d[name]["hdi95"]) == 2
+        assert set(d[name]) == {"mean", "sd", "hdi95", "median"} and len(d[name]["hdi95"]) == 2
     assert {"converged", "rhat_max", "ess_bulk_min"} <= set(d["diagnostics"])
     idata = full_fit.idata
     for group in (

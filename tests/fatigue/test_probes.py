@@ -78,6 +78,11 @@ def test_bad_manifests(tmp_path, header, rows, match):
         read_manifest(_manifest(tmp_path, header, rows))
 
 
+#: the truth lies within this many posterior sds of the mean (~99.7 % if calibrated;
+#: four parameters checked, so a 95 % interval would fail by chance ~19 % of the time)
+N_SD_MANIFEST = 3.0
+
+
 @pytest.fixture(scope="module")
 def manifest_fit(tmp_path_factory):
     """Four probes of a short protocol, simulated as tap recordings."""
@@ -105,7 +110,7 @@ def test_manifest_end_to_end_recovers_the_protocol(manifest_fit):
         ("c_inf", TRUTH.c_inf),
     ):
         s = res.summaries[name]
-        assert s.hdi_low <= truth <= s.hdi_high, (name, s)
+        assert abs(s.mean - truth) <= N_SD_MANIFEST * s.sd, (name, s)
     assert len(probes.diagnostics) == 4
 
 

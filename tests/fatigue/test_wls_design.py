@@ -18,7 +18,7 @@ from bayesmuscle.fatigue.identify import (
 )
 from bayesmuscle.fatigue.prior import FatiguePrior
 from bayesmuscle.fatigue.protocols import Protocol, schedule, simulate_family, simulate_series
-from bayesmuscle.fatigue.series import ProbeSeries, simulate_endurance_trials
+from bayesmuscle.fatigue.series import ProbeSeries
 from bayesmuscle.fatigue.wls import fit_wls
 
 TRUTH = FatigueCurves(c_inf=0.3, tau_F_s=80.0, tau_R_s=150.0, b0_s=25.0, b1=-1.9)
@@ -142,7 +142,7 @@ def test_more_probes_never_raise_the_expected_sd():
     res = design_probes(proto, 20, n_draws=2)
     assert np.all(np.diff(res.path) <= TOL_MONOTONE)
     assert res.time_s.size == 20 and np.all(np.diff(res.time_s) >= 5.0 - 1e-9)
-    assert set([0.0, 120.0, 900.0]) <= set(res.time_s.tolist())
+    assert {0.0, 120.0, 900.0} <= set(res.time_s.tolist())
     np.testing.assert_array_equal(res.activation, np.where(res.time_s < 120.0, 1.0, 0.0))
     crit = res.expected_sd["tau_F_s"] ** 2 + res.expected_sd["tau_R_s"] ** 2
     base = res.baseline_sd["tau_F_s"] ** 2 + res.baseline_sd["tau_R_s"] ** 2

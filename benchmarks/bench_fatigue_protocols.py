@@ -191,10 +191,12 @@ def _report(rows: list[dict]) -> dict:
                 "n": len(sub),
                 **{f"{a}_{b}": v for (a, b), v in vals.items()},
             }
+            pf, wf = 100 * vals[("tau_F_s", "median")], 100 * vals[("tau_F_s", "wls")]
+            pr, wr = 100 * vals[("tau_R_s", "median")], 100 * vals[("tau_R_s", "wls")]
+            flag = "" if ok else "posterior > WLS"
             print(
-                f"{feat:18s}{lv:>10s} {len(sub):4d}  {100 * vals[('tau_F_s', 'median')]:5.1f} / "
-                f"{100 * vals[('tau_F_s', 'wls')]:5.1f} %   {100 * vals[('tau_R_s', 'median')]:5.1f} / "
-                f"{100 * vals[('tau_R_s', 'wls')]:5.1f} %  {'' if ok else 'posterior > WLS'}"
+                f"{feat:18s}{lv:>10s} {len(sub):4d}  {pf:5.1f} / {wf:5.1f} %   "
+                f"{pr:5.1f} / {wr:5.1f} %  {flag}"
             )
     out["subfamilies_posterior_worse"] = n_bad
     flagged = [r for r in rows if not r["separable"]]
@@ -205,7 +207,8 @@ def _report(rows: list[dict]) -> dict:
             ef = np.median([_err(r, "tau_F_s", "median") for r in sub])
             er = np.median([_err(r, "tau_R_s", "median") for r in sub])
             print(
-                f"{label:11s}: {len(sub):3d} protocols, median errors tau_F {100 * ef:.1f} %, tau_R {100 * er:.1f} %"
+                f"{label:11s}: {len(sub):3d} protocols, median errors "
+                f"tau_F {100 * ef:.1f} %, tau_R {100 * er:.1f} %"
             )
     wall = np.array([r["wall_s"]["posterior"] for r in rows])
     print(f"posterior wall time per fit: median {np.median(wall):.1f} s, max {wall.max():.1f} s")
@@ -224,10 +227,9 @@ def _report_sensitivity(rows: list[dict]) -> None:
             f"{r['scales'][str(k)]['tau_F_s']['median']:.0f}/{r['scales'][str(k)]['tau_R_s']['median']:.0f}"
             for k in SCALES
         ]
-        print(
-            f"  hold {f['hold_s']:g} s {f['duty']}, rest {f['rest_s']:g} s, sd {f['probe_rel_sd']:g}: "
-            f"truth {r['truth']['tau_F_s']:.0f}/{r['truth']['tau_R_s']:.0f}; " + ", ".join(cells)
-        )
+        head = f"  hold {f['hold_s']:g} s {f['duty']}, rest {f['rest_s']:g} s"
+        truth = f"{r['truth']['tau_F_s']:.0f}/{r['truth']['tau_R_s']:.0f}"
+        print(f"{head}, sd {f['probe_rel_sd']:g}: truth {truth}; " + ", ".join(cells))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -257,10 +259,15 @@ def main(argv: list[str] | None = None) -> int:
     else:
         with ProcessPoolExecutor(args.jobs) as pool:
             rows = list(pool.map(_one, tasks))
-    summary = _report(rows)
+    summary = _report(rows) if rows else {}
     sens = []
     if args.sensitivity:
-        sens = [_sensitivity(t) for t in tasks[: args.sensitivity]]
+        sens_tasks = [(args.seed, i, args.sd_of) for i in range(args.sensitivity)]
+        if args.jobs == 1:
+            sens = [_sensitivity(t) for t in sens_tasks]
+        else:
+            with ProcessPoolExecutor(args.jobs) as pool:
+                sens = list(pool.map(_sensitivity, sens_tasks))
         _report_sensitivity(sens)
     print(f"total {time.perf_counter() - t0:.0f} s, load {os.getloadavg()[0]:.1f}")
     if args.json:

@@ -95,12 +95,10 @@ def main(argv: list[str] | None = None) -> int:
     n = args.n_histories
     print(f"{n} histories, {n_sessions} sessions")
     for key in ("filtered", "smoothed", "smoothed_true_params"):
-        print(
-            f"coverage of the 95 % {key} band of the true level: {100 * hits[key] / n_sessions:.1f} %"
-        )
-    print(
-        f"coverage at the last session (smoothed = filtered): {100 * hits['last_smoothed'] / n:.1f} %"
-    )
+        cov = 100 * hits[key] / n_sessions
+        print(f"coverage of the 95 % {key} band of the true level: {cov:.1f} %")
+    cov = 100 * hits["last_smoothed"] / n
+    print(f"coverage at the last session (smoothed = filtered): {cov:.1f} %")
     print(
         f"days to baseline: median absolute error {np.median(day_err):.2f} days "
         f"(against the true parameters and state)"

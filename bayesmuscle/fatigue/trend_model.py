@@ -98,7 +98,7 @@ def _load_drive(
         return np.zeros(t_days.size)
     k, lead, used = _load_index(t_days, load_t)
     w = np.where(used, load * np.exp(-lead / tau_days), 0.0)
-    return np.bincount(k, weights=w, minlength=t_days.size)
+    return np.bincount(k, weights=w, minlength=t_days.size).astype(float)
 
 
 def state_space(

@@ -32,11 +32,10 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 
 from .capacity import FatigueCurves, simulate_capacity
@@ -164,7 +163,7 @@ def fit_wls(
     series: ProbeSeries,
     endurance: EnduranceTrials | None = None,
     *,
-    reference: Sequence[float] | None = None,
+    reference: ArrayLike | None = None,
     et_sd: float = 0.08,
 ) -> WLSFit:
     """Weighted least-squares fit of the closed-form curves (module docstring).
@@ -195,7 +194,7 @@ def fit_wls(
 def _fit_wls(
     series: ProbeSeries,
     endurance: EnduranceTrials | None,
-    reference: Sequence[float] | None,
+    reference: ArrayLike | None,
     et_sd: float,
 ) -> WLSFit:
     from .prior import FatiguePrior  # the reference point only

@@ -17,7 +17,18 @@
   (:func:`fit_protocol_manifest`); re-exports the names of ``prior``, ``probes``
   and ``plot``.
 * :mod:`~bayesmuscle.fatigue.plot` -- the posterior predictive figure
-  (:func:`plot_fatigue_fit`).
+  (:func:`plot_fatigue_fit`) and the session trend (:func:`plot_trend`).
+* :mod:`~bayesmuscle.fatigue.wls` -- the weighted least-squares reference
+  (:func:`fit_wls`) and the residual Jacobian.
+* :mod:`~bayesmuscle.fatigue.identify` -- whether a fit separates fatigue from
+  recovery (:class:`IdentifiabilityWarning`).
+* :mod:`~bayesmuscle.fatigue.protocols` -- protocol schedules (:class:`Protocol`)
+  and a broad simulated family of them.
+* :mod:`~bayesmuscle.fatigue.design` -- probe times by expected posterior sd
+  (:func:`design_probes`).
+* :mod:`~bayesmuscle.fatigue.trend_model`, :mod:`~bayesmuscle.fatigue.trend` --
+  the state-space model over sessions (exact Kalman filter and smoother) and its
+  fit with a recovery forecast (:func:`fit_trend`, :func:`read_load`).
 
 See ``PHYSICS.md`` section 6 and issue 6.
 """
@@ -38,6 +49,7 @@ from .capacity import (
     simulate_capacity,
     simulate_three_compartment,
 )
+from .design import DesignResult, design_probes
 from .hill import (
     STEP_S,
     ActivationDynamics,
@@ -50,6 +62,8 @@ from .hill import (
     simulate_isometric,
     step_excitation,
 )
+from .identify import IdentifiabilityWarning
+from .plot import plot_trend
 from .posterior import (
     FatiguePrior,
     FatigueResult,
@@ -57,6 +71,7 @@ from .posterior import (
     fit_protocol_manifest,
     plot_fatigue_fit,
 )
+from .protocols import Protocol
 from .series import (
     BENCHMARK_ENDURANCE_LOADS,
     ENDURANCE_HEADER,
@@ -72,6 +87,8 @@ from .series import (
     write_endurance,
     write_series,
 )
+from .trend import TrainingLoad, TrendResult, fit_trend, read_load
+from .wls import WLSFit, fit_wls
 
 __all__ = [
     "BENCHMARK_ENDURANCE_LOADS",
@@ -86,27 +103,38 @@ __all__ = [
     "ActivationDynamics",
     "CapacityLaw",
     "ContractileElement",
+    "DesignResult",
     "EnduranceTrials",
     "FatigueCurves",
     "FatiguePrior",
     "FatigueResult",
+    "IdentifiabilityWarning",
     "IsometricResult",
     "MuscleTendonUnit",
     "ParallelElasticElement",
     "ProbeSeries",
+    "Protocol",
     "SeriesTendon",
     "StepExcitation",
     "ThreeCompartmentParameters",
     "ThreeCompartmentResult",
+    "TrainingLoad",
+    "TrendResult",
+    "WLSFit",
     "benchmark_protocol",
     "capacity_law",
     "capacity_rate",
+    "design_probes",
     "endurance_time_s",
     "fit_fatigue",
     "fit_protocol_manifest",
+    "fit_trend",
+    "fit_wls",
     "plot_fatigue_fit",
+    "plot_trend",
     "probe_pi_t",
     "read_endurance",
+    "read_load",
     "read_series",
     "simulate_capacity",
     "simulate_endurance_trials",

@@ -18,7 +18,7 @@ from bayesmuscle.fatigue.identify import (
 )
 from bayesmuscle.fatigue.prior import FatiguePrior
 from bayesmuscle.fatigue.protocols import Protocol, schedule, simulate_family, simulate_series
-from bayesmuscle.fatigue.series import ProbeSeries
+from bayesmuscle.fatigue.series import ProbeSeries, simulate_endurance_trials
 from bayesmuscle.fatigue.wls import fit_wls
 
 TRUTH = FatigueCurves(c_inf=0.3, tau_F_s=80.0, tau_R_s=150.0, b0_s=25.0, b1=-1.9)
@@ -201,3 +201,28 @@ def test_fit_warns_when_the_rest_is_probed_only_after_recovery():
     assert any("tau_R_s is weakly informed" in m for m in res.identifiability.messages)
     assert "tau_R_s is weakly informed" in (res.note or "")
     assert res.to_dict()["identifiability"]["separable"] is False
+
+
+#: where the data dominate, the posterior median lies within this many posterior sds
+#: of the WLS optimum (the weakly informative prior shifts it by ~(sd/prior sd)^2 sd)
+N_SD_POSTERIOR_VS_WLS = 0.35
+
+
+def test_posterior_median_agrees_with_wls_where_the_data_dominate():
+    from bayesmuscle.fatigue.posterior import fit_fatigue
+    from tests.fatigue.helpers import QUICK
+
+    # truth far from the prior medians (c_inf 0.45, tau_R_s 400 s): the old prior's case
+    truth = FatigueCurves(c_inf=0.45, tau_F_s=70.0, tau_R_s=400.0, b0_s=30.0, b1=-1.7)
+    proto = Protocol(hold_s=300.0, probe_interval_s=10.0, rest_s=1200.0)
+    series = simulate_series(proto, truth, 4.0, probe_rel_sd=0.02, rng=9)
+    trials = simulate_endurance_trials(truth, rng=10)
+    w = fit_wls(series, trials)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = fit_fatigue(series, trials, config=QUICK, rng=3)
+    for name in ("c_inf", "tau_F_s", "tau_R_s", "b0_s", "b1"):
+        med = float(np.median(res.draws(name)))
+        sd = res.summaries[name].sd
+        assert abs(med - w.estimate[name]) < N_SD_POSTERIOR_VS_WLS * sd, (name, med, w.estimate)
+    assert res.identifiability.separable

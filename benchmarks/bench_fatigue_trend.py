@@ -32,7 +32,7 @@ from bayesmuscle.fatigue.trend_model import TrendParameters, simulate_history
 Z95 = 1.959963984540054
 
 
-def _history(rng: np.random.Generator):
+def _history(rng: np.random.Generator, misspecified: bool = False):
     weeks = int(rng.integers(6, 11))
     t = []
     for w in range(weeks):
@@ -52,7 +52,10 @@ def _history(rng: np.random.Generator):
         q=float(rng.uniform(0.01, 0.06)),
         sigma_day=float(rng.uniform(0.01, 0.05)),
     )
-    y, truth = simulate_history(t, sd, p, math.log(3.0), load_t_days=lt, load=lv, rng=rng)
+    # misspecified: the sessions' true scatter is 1.5 times the sd they state (as for
+    # posteriors that leave out part of the session-to-session variability)
+    sd_true = 1.5 * sd if misspecified else sd
+    y, truth = simulate_history(t, sd_true, p, math.log(3.0), load_t_days=lt, load=lv, rng=rng)
     return t, sd, lt, lv, p, y, truth
 
 
@@ -61,6 +64,11 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n-histories", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--misspecified",
+        action="store_true",
+        help="sessions scatter 1.5 times more than their stated sd",
+    )
     args = ap.parse_args(argv)
     print(
         f"python {platform.python_version()}, {platform.machine()}, {os.cpu_count()} CPUs, "
@@ -71,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     hits = {"filtered": 0, "smoothed": 0, "smoothed_true_params": 0, "last_smoothed": 0}
     n_sessions, walls, day_err = 0, [], []
     for _ in range(args.n_histories):
-        t, sd, lt, lv, p, y, truth = _history(rng)
+        t, sd, lt, lv, p, y, truth = _history(rng, args.misspecified)
         when = tuple(t0 + timedelta(days=float(d)) for d in t)
         load = TrainingLoad(tuple(t0 + timedelta(days=float(d)) for d in lt), lv)
         mean = np.exp(y)

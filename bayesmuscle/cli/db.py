@@ -12,6 +12,8 @@ Subcommands (see :mod:`bayesmuscle.store` for the store itself)::
     bayesmuscle db compare --db PATH --subject S --muscle M [--side L|R] --from A --to B
         [--threshold 0.1] [--quantity F_hz|S_n_per_m|D|R_ms|C|Pi_T|Pi_d|both] [--model M]
         [--source taps|device] [--mdc95 X] [--no-calibration] [--seed N] [--json]
+    bayesmuscle db trend --db PATH --subject S --muscle M [--side L|R] [--quantity Q]
+        [--load LOAD.csv] [--tolerance 0.02] [--json] [--plot OUT.png]
     bayesmuscle db check --db PATH [--json]
 
 ``add`` stores the taps and analyses all relaxed and tensed taps of the session and

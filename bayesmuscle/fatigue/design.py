@@ -42,9 +42,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._random import RNGLike, as_generator
+from .capacity import simulate_capacity
 from .prior import FatiguePrior
 from .protocols import Protocol, schedule
-from .wls import residual_jacobian
+from .wls import curves_from_phi, residual_jacobian
 
 __all__ = ["DesignResult", "design_probes", "expected_posterior"]
 

@@ -52,9 +52,20 @@ What the data inform (``prior_only``)
     uses it only for ``u > 0.95``), and ``tau_R_s`` without rest (``u < 0.05``)
     after an effort.
 
+Protocols the data cannot separate
+    After sampling, :func:`~bayesmuscle.fatigue.identify.identifiability` compares
+    each parameter's posterior sd with its prior sd and checks the correlation of
+    ``ln tau_F_s`` and ``ln tau_R_s``; where the protocol informs fatigue or recovery
+    weakly, or only jointly, the fit warns
+    (:class:`~bayesmuscle.fatigue.identify.IdentifiabilityWarning`), says how to fix
+    the protocol in ``note``, and reports the measures in ``identifiability``.
+
 Sampling
     :func:`bayesmuscle.inference.sampling.sample` with independence proposals
-    (:data:`FATIGUE_SAMPLER_CONFIG`): the Laplace approximation
+    (:data:`FATIGUE_SAMPLER_CONFIG`), started at the best of a grid around the prior
+    medians and the weighted least-squares optimum
+    (:func:`~bayesmuscle.fatigue.wls.fit_wls`, so that a truth far from the prior is
+    found): the Laplace approximation
     (:func:`~bayesmuscle.inference.sampling.laplace`), refined by two short pilot
     runs to the posterior's moments, gives the proposal and the starts
     (:func:`_approximation`). The log-posterior is vectorised over walkers: the

@@ -55,7 +55,14 @@ from .trend_model import (
     state_space,
 )
 
-__all__ = ["LOAD_HEADER", "TrainingLoad", "TrendResult", "fit_trend", "read_load"]
+__all__ = [
+    "LOAD_HEADER",
+    "TrainingLoad",
+    "TrendResult",
+    "fit_trend",
+    "read_load",
+    "session_times",
+]
 
 LOAD_HEADER = ("date", "load")
 _Z95 = 1.959963984540054

@@ -6,6 +6,8 @@ history whose sessions follow a fatigue protocol is a probe series
 recovery curves to it with :func:`bayesmuscle.fatigue.posterior.fit_fatigue`. It
 reads the store through :func:`~bayesmuscle.store.queries.history` and imports
 the fatigue package, never the reverse (imports point down only).
+:func:`history_trend` follows a muscle's ``Pi_T`` (or the device's F, S) over its
+sessions with the state-space model of :mod:`bayesmuscle.fatigue.trend`.
 """
 
 from __future__ import annotations

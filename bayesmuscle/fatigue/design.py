@@ -71,9 +71,6 @@ def _information_rows(
     """Per-candidate Fisher vectors g(t), shape (n_cand, 6), at one point phi."""
     t = np.union1d(base_t, cand_t)
     u = _effort_at(t, base_t, base_u)
-    from .capacity import simulate_capacity
-    from .wls import curves_from_phi
-
     pi_max, cv = curves_from_phi(phi)
     sd = rel_sd * pi_max * simulate_capacity(t, u, cv)
     # the sd is held at its value at phi: the expected information of a Gaussian

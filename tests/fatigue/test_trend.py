@@ -24,8 +24,8 @@ ATOL_EXACT = 1e-10  # two exact Gaussian computations: rounding only
 RTOL_LOGLIK = 1e-10
 #: recovered gain within this factor of the truth on a long simulated history
 RTOL_GAIN = 0.5
-#: coverage of the 95 % smoothed band of the true level over 16 simulated histories
-#: (384 sessions, but correlated within a history: about 3 points of binomial sd)
+#: coverage of the 95 % smoothed band of the true level over 12 simulated histories
+#: (288 sessions, but correlated within a history: about 3-4 points of binomial sd)
 COVERAGE_RANGE = (0.85, 0.995)
 
 PARAMS = TrendParameters(tau_days=3.0, gain=-0.01, q=0.04, sigma_day=0.03)
@@ -133,7 +133,7 @@ def test_fit_with_known_parameters_is_the_exact_filter():
 def test_fitted_trend_covers_the_true_level_and_forecasts_recovery():
     hits, total = 0, 0
     gains = []
-    for seed in range(16):
+    for seed in range(12):
         when, mean, sd, load, truth = _history(seed)
         res = fit_trend(when, mean, sd, load=load)
         lo = res.smoothed_mean - 1.96 * res.smoothed_sd

@@ -93,6 +93,18 @@ class SessionValue(NamedTuple):
         return self.scale**2
 
     @property
+    def posterior_var(self) -> float:
+        r"""Variance of the Student-t posterior of the true mean, :math:`s^2\nu/(\nu - 2)`.
+
+        What a comparison of two sessions adds for each (the variance of
+        :meth:`draws`); :attr:`within_var` where :math:`\nu \le 2` (no finite
+        variance).
+        """
+        if self.dof > 2:
+            return self.scale**2 * self.dof / (self.dof - 2.0)
+        return self.within_var
+
+    @property
     def posterior(self) -> Summary:
         """Posterior of the true mean: mean, sd (``nan`` for ``dof <= 2``), 95 % interval.
 

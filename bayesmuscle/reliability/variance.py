@@ -134,6 +134,7 @@ class VarianceComponents(NamedTuple):
     n_occasions: int
     n_sessions: int
     diagnostics: Diagnostics
+    inflation: float = 1.0
 
     @property
     def converged(self) -> bool:
@@ -443,6 +444,90 @@ def _importance(d: _Design, n_keep: int, gen: np.random.Generator):
     return x[idx], diag, (mean, cov)
 
 
+#: Finite-difference step of the per-subject scores [standardised log variance].
+_SCORE_STEP = 1e-3
+
+
+def _subject_loglik(x: NDArray[np.float64], d: _Design, r: NDArray[np.float64]):
+    r"""Each subject's log likelihood given :math:`(\mu, b)`, shape ``(B, n)``.
+
+    ``r`` are the residuals :math:`y - \mu - b_j` at the fixed effects' posterior
+    mean; the subject's effect is integrated out by the Sherman-Morrison form.
+    """
+    x = np.atleast_2d(x)
+    s2 = np.exp(x[:, 0])[:, None]
+    tot = np.exp(x[:, -1])[:, None] + d.v[None, :]
+    u = 1.0 / tot
+    ur = u * r
+    W, R = d.g_subject.sum(u), d.g_subject.sum(ur)
+    Q, L = d.g_subject.sum(ur * r), d.g_subject.sum(np.log(tot))
+    return -0.5 * (L + np.log1p(s2 * W) + Q - s2 / (1.0 + s2 * W) * R * R)
+
+
+def _sandwich(x_hat: NDArray[np.float64], d: _Design) -> NDArray[np.float64] | None:
+    r"""The widening map of the subjects' and the between-session log variances.
+
+    Heavy-tailed subjects or sessions make the variance components vary from study
+    to study more than a normal model says: the curvature :math:`H` of the log
+    likelihood no longer equals the variance :math:`J` of its per-subject scores
+    (the information identity holds only for the true model). The sandwich
+    (Godambe) covariance :math:`H^{-1} J H^{-1}` is the sampling covariance either
+    way (Mueller, Econometrica 81:1805, 2013, on the sandwich-adjusted posterior;
+    Ribatet, Cooley and Davison, Stat. Sinica 22:813, 2012, on the linear
+    adjustment of posterior draws). The posterior of the two log variances is
+    widened -- never narrowed: the scores of a normal study scatter around
+    :math:`H` -- to :math:`V = H^{-1} + [H^{-1} J H^{-1} - H^{-1}]_+` (the positive
+    part of the difference) by the linear map :math:`C = L_V L_H^{-1}` (Cholesky
+    factors) applied to the draws about their mean. Returns ``C`` (2 x 2), or
+    ``None`` where the curvature is not positive definite (a variance at zero).
+    """
+    crossed = d.occasion is not None
+    xh = np.asarray(x_hat, dtype=float)[None, :]
+    _, A, h = _collapsed(xh, d)
+    if crossed:
+        if A is None or h is None:  # pragma: no cover - crossed designs return both
+            return None
+        beta = np.linalg.solve(A[0], h[0])
+        b = beta[1:] * math.exp(0.5 * xh[0, 1])
+        r = d.y - beta[0] - b[d.occasion]
+    else:
+        s2, b2 = math.exp(xh[0, 0]), math.exp(xh[0, -1])
+        u = 1.0 / (b2 + d.v)
+        W, Y = d.g_subject.sum(u[None, :])[0], d.g_subject.sum((u * d.y)[None, :])[0]
+        sh = s2 / (1.0 + s2 * W)
+        r = d.y - (np.sum(u * d.y) - np.sum(sh * W * Y)) / (np.sum(u) - np.sum(sh * W * W))
+    dims = (0, xh.shape[1] - 1)
+    eps = _SCORE_STEP
+    pts = [xh[0].copy()]
+    for i in dims:
+        for sgn in (1.0, -1.0):
+            p = xh[0].copy()
+            p[i] += sgn * eps
+            pts.append(p)
+    for sa, sb in ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0)):
+        p = xh[0].copy()
+        p[dims[0]] += sa * eps
+        p[dims[1]] += sb * eps
+        pts.append(p)
+    ll = _subject_loglik(np.array(pts), d, r)  # (9, n)
+    scores = np.stack([(ll[1] - ll[2]) / (2 * eps), (ll[3] - ll[4]) / (2 * eps)], axis=1)
+    tot = ll.sum(axis=1)
+    H = np.empty((2, 2))
+    H[0, 0] = -(tot[1] - 2 * tot[0] + tot[2]) / eps**2
+    H[1, 1] = -(tot[3] - 2 * tot[0] + tot[4]) / eps**2
+    H[0, 1] = H[1, 0] = -(tot[5] - tot[6] - tot[7] + tot[8]) / (4 * eps**2)
+    n = d.n
+    sc = scores - scores.mean(axis=0)
+    J = sc.T @ sc * n / max(n - 2, 1)  # small-sample factor of two estimated variances
+    if not (np.all(np.isfinite(H)) and np.all(np.linalg.eigvalsh(H) > 1e-8 * np.trace(H))):
+        return None
+    VH = np.linalg.inv(H)
+    diff = VH @ J @ VH - VH
+    lam, vec = np.linalg.eigh(0.5 * (diff + diff.T))
+    V = VH + (vec * np.maximum(lam, 0.0)) @ vec.T
+    return np.linalg.cholesky(V) @ np.linalg.inv(np.linalg.cholesky(VH))
+
+
 def variance_components(
     value: ArrayLike,
     subject: ArrayLike,
@@ -450,6 +535,7 @@ def variance_components(
     within_var: ArrayLike | None = None,
     *,
     method: str = "auto",
+    robust: bool = True,
     config: SamplerConfig | None = None,
     rng: RNGLike = None,
     label: str = "variance components",
@@ -527,6 +613,15 @@ def variance_components(
         warnings.warn(
             f"{label}: importance sampling unreliable ({why})", ConvergenceWarning, stacklevel=2
         )
+    widen = _sandwich(flat.mean(axis=0), d) if robust else None
+    if widen is not None:
+        dims = [0, flat.shape[1] - 1]
+        centre = flat[:, dims].mean(axis=0)
+        flat = flat.copy()
+        flat[:, dims] = centre + (flat[:, dims] - centre) @ widen.T
+        inflation = float(math.sqrt(abs(np.linalg.det(widen))))
+    else:
+        inflation = 1.0
     scale2 = d.scale**2
     draws = {name: np.exp(flat[:, i]).reshape(shape) * scale2 for i, name in enumerate(names)}
     spread = None
@@ -541,4 +636,5 @@ def variance_components(
         d.k if d.occasion is not None else 0,
         int(d.y.size),
         diag,
+        inflation,
     )

@@ -11,7 +11,9 @@ sessions table of a reliability design.
 Values
     Device quantities (``F_hz``, ``S_n_per_m``, ``D``, ``R_ms``, ``C``): the stored
     conditions (:mod:`~bayesmuscle.store.conditions`), the mean of the taps and the
-    squared scale of its Student-t posterior. Posterior quantities (``Pi_T``,
+    variance of its Student-t posterior (the variance its draws add to a
+    comparison; the between-session variance is the part of the sessions' spread
+    beyond it, so nothing is counted twice). Posterior quantities (``Pi_T``,
     ``Pi_d``): the latest analysis of each session and muscle (of the source and,
     if given, the model compared), its posterior mean and variance.
 """
@@ -92,7 +94,10 @@ def site_sessions(
         for subj, _, _, ts, _, _, _, summ in _condition_rows(conn, muscle, side):
             v = condition_values(summ).get(quantity)
             if v is not None and v.dof > 0:
-                out.append((subj, ts, v.mean, v.within_var))
+                # the variance a comparison adds for the session (its posterior's):
+                # what the between-session variance is estimated beyond, so the
+                # two add up to the spread of the sessions, counted once
+                out.append((subj, ts, v.mean, v.posterior_var))
         return out
     for src in SOURCES if source is None else (source,):
         for subj, _, _, ts, _, summ in _analysis_rows(conn, src, muscle, side, model):

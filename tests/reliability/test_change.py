@@ -150,3 +150,63 @@ def test_false_alarms_and_detection_with_the_estimated_variance():
                 alarms += flag
     assert alarms / tested <= 0.08  # binomial sd 2.6 points at 5 % of ~90
     assert detected / changed >= 0.6
+
+
+#: Detection of a change of 1.5 MDC95 by the estimated variance: within this many
+#: points of the ideal z-test that knows the between-session variance (83.6 %). The
+#: estimate from 39 other subjects, 3-4 of them changed themselves, costs power: the
+#: t-like predictive of an estimated variance and the changes it cannot tell from
+#: noise (measured: 9-11 points).
+POWER_MARGIN = 0.15
+#: Expected false-alarm rate of unchanged subjects at a 95 % level with changed
+#: subjects in the store, and in a store without changes (the average over SITES
+#: estimates; its sd is about 0.7 points). Without changes the robust estimate sits
+#: a little low (it reads part of the normal tails as changes): measured 7.3 %.
+FALSE_ALARM_MAX, FALSE_ALARM_CLEAN_MAX = 0.05, 0.08
+SITES = 12
+
+
+def _flag_probability(var_draws, own_var, shift, sd):
+    """Exact P(flag) of ``max(P(increase), P(decrease)) > 0.975`` at threshold 0.
+
+    The flag is ``|d| > c`` with ``mean(ndtr(c / sd_k)) = 0.975`` over the draws of
+    the between-session variance (``sd_k^2 = 2 var_k + own_var``); ``d ~ N(shift,
+    sd^2)`` in truth.
+    """
+    from scipy import optimize
+
+    sds = np.sqrt(2 * np.asarray(var_draws) + own_var)
+    c = optimize.brentq(lambda x: np.mean(ndtr(x / sds)) - 0.975, 0, 50 * sds.max())
+    return float(ndtr((shift - c) / sd) + ndtr((-c - shift) / sd)), c
+
+
+def test_detection_power_is_near_the_ideal_z_test_and_false_alarms_bounded():
+    sem, v = 0.435, 0.009
+    shift = 1.5 * MDC_FACTOR * sem
+    sd = math.sqrt(2 * (sem**2 - v))  # _site: sem includes the sessions' own v
+    z = shift / math.sqrt(2 * sem**2)
+    ideal = float(ndtr(z - 1.96) + ndtr(-1.96 - z))
+    power, alarms, alarms_clean = [], [], []
+    for k in range(SITES):
+        for changed, out in ((4, power), (4, alarms), (0, alarms_clean)):
+            y, subj, vv = _site(np.random.default_rng(1000 + k), changed=changed, shift=shift)
+            i = 0 if out is power else 10  # the subject compared, left out
+            keep = subj != str(i)
+            b = between_session_variance(y[keep], subj[keep], vv[keep], "F_hz")
+            p, c = _flag_probability(b.var_draws, 2 * v, shift if out is power else 0.0, sd)
+            out.append(p)
+            if k == 0 and out is power:  # the rule is the one calibrated_change applies
+                rng = np.random.default_rng(3)
+                for d, flagged in ((c * 1.03, True), (c * 0.97, False)):
+                    ch = calibrated_change(
+                        _gauss(15.0, math.sqrt(v), rng, 20000),
+                        _gauss(15.0 + d, math.sqrt(v), rng, 20000),
+                        b.var_draws,
+                        0.0,
+                        rng=4,
+                    )
+                    assert (max(ch.p_increase, ch.p_decrease) > 0.975) == flagged
+    assert ideal == pytest.approx(0.836, abs=0.001)
+    assert np.mean(power) >= ideal - POWER_MARGIN, np.mean(power)
+    assert np.mean(alarms) <= FALSE_ALARM_MAX, np.mean(alarms)
+    assert np.mean(alarms_clean) <= FALSE_ALARM_CLEAN_MAX, np.mean(alarms_clean)

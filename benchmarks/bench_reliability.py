@@ -20,7 +20,9 @@ the same path users take. Prints
    variance estimated from the store (the default), with ``--mdc95`` of a separate
    simulated reliability study (20 unchanged subjects, ``bayesmuscle
    reliability``), with the true MDC95, and without calibration (the posteriors
-   alone, the behaviour before the between-session variance);
+   alone, the behaviour before the between-session variance); next to them the
+   ideal z-test that knows the true noise sd of a difference (sessions and visits),
+   the ceiling of any test at the 95 % level;
 4. ``--by multiscan`` on the bundled real export (one visit, two multiscans per
    site): the rows of F_hz.
 
@@ -39,6 +41,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
@@ -154,6 +157,9 @@ def compare_study(args):
 
     t = DEFAULT_TRUTH["F_hz"]
     mdc = t.mdc95(2, 5, 0.1)
+    # sd of an unchanged subject's difference of visit means: two sessions' errors
+    # and the two visits' systematic effects
+    ideal_sd = math.sqrt(2 * (t.sem(2, 5, 0.1) ** 2 + t.sd_occasion**2))
     truth = dict(DEFAULT_TRUTH)
     truth["F_hz"] = replace(t, change=1.5 * mdc)
     study = simulate_study(
@@ -210,6 +216,9 @@ def compare_study(args):
                 )
                 c = cmp_.changes["F_hz"]
                 row[f"{key}_flag"] = bool(max(c.p_increase, c.p_decrease) > 0.975)
+                if key == "uncalibrated":  # the ideal z-test: the true noise sd known
+                    d = c.to_summary.mean - c.from_summary.mean
+                    row["ideal_flag"] = bool(abs(d) > 1.96 * ideal_sd)
                 if key == "calibrated":
                     row["exceeds_mdc95"] = bool(c.exceeds_mdc95)
                     row["source"] = c.calibration["source"]
@@ -238,6 +247,8 @@ def compare_section(n_studies: int, n_subjects: int, n_changed: int, workers: in
         "false_alarm_uncalibrated_percent": float(same["uncalibrated_flag"].mean() * 100),
         "detection_percent": float(moved["calibrated_flag"].mean() * 100),
         "detection_uncalibrated_percent": float(moved["uncalibrated_flag"].mean() * 100),
+        "false_alarm_ideal_z_percent": float(same["ideal_flag"].mean() * 100),
+        "detection_ideal_z_percent": float(moved["ideal_flag"].mean() * 100),
         "false_alarm_true_mdc_percent": float(same["true_mdc_flag"].mean() * 100),
         "detection_true_mdc_percent": float(moved["true_mdc_flag"].mean() * 100),
         "false_alarm_study_mdc_percent": float(same["study_mdc_flag"].mean() * 100),

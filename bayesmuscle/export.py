@@ -495,7 +495,7 @@ def analyze_export(
         )
     resolution = df.attrs.get("resolution", {})
     device = {k: _device_values(g, resolution) for k, g in groups.items() if k not in few}
-    multiscans = {k: _multiscan_stats(g) for k, g in groups.items() if k not in few}
+    multiscans = _multiscan_stats_by_condition(df, [k for k in groups if k not in few])
 
     def taps(key):
         g = groups[key]
@@ -600,16 +600,27 @@ def _too_few(groups: Mapping[tuple, Any], pairs: Sequence[tuple]) -> list[dict[s
     return out
 
 
-def _multiscan_stats(g) -> dict[str, list[tuple[int, float, float, int]]]:
-    """Each multiscan's ``(number, mean, var, n_taps)`` per device quantity."""
-    out = {}
+def _multiscan_stats_by_condition(df, keys) -> dict[tuple, dict[str, list]]:
+    """Each multiscan's ``(number, mean, var, n_taps)`` per device quantity and condition.
+
+    One ``groupby`` over (condition, multiscan) for all conditions in ``keys``: one per
+    condition costs pandas' overhead hundreds of times in an export.
+    """
+    wanted = set(keys)
+    out: dict[tuple, dict[str, list]] = {k: {} for k in keys}
+    by = [*CONDITION_KEYS, "multiscan"]
     for q in DEVICE_QUANTITIES:
-        if q not in g.columns:
+        if q not in df.columns:
             continue
-        st = g[np.isfinite(g[q])].groupby("multiscan")[q].agg(["mean", "var", "count"])
-        out[q] = [
-            (int(m), float(r["mean"]), float(r["var"]), int(r["count"])) for m, r in st.iterrows()
-        ]
+        st = df[np.isfinite(df[q])].groupby(by, sort=True)[q].agg(["mean", "var", "count"])
+        for k in keys:
+            out[k][q] = []
+        for idx, mean, var, count in zip(
+            st.index, st["mean"], st["var"], st["count"], strict=True
+        ):
+            key = tuple(idx[:-1])
+            if key in wanted:
+                out[key][q].append((int(idx[-1]), float(mean), float(var), int(count)))
     return out
 
 

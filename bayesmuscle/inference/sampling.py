@@ -331,44 +331,149 @@ class _StudentTProposal:
 
     For emcee's ``MHMove``: returns the proposed points and the log proposal
     ratio ``log q(x) - log q(x')`` of an independence Metropolis-Hastings step.
+    With several approximations (one per independent ensemble run side by side in
+    one emcee sampler, walkers ensemble-major), walker ``k`` uses approximation
+    ``k // (n_walkers / n_blocks)``.
     """
 
     def __init__(self, mean: ArrayLike, cov: ArrayLike) -> None:
-        self.mean = np.asarray(mean, dtype=float).ravel()
-        c = np.asarray(cov, dtype=float) * _INDEPENDENCE_INFLATION**2
-        d = self.mean.size
-        if c.shape != (d, d) or not np.all(np.isfinite(c)):
+        means = np.atleast_2d(np.asarray(mean, dtype=float))
+        covs = np.asarray(cov, dtype=float)
+        covs = covs[None] if covs.ndim == 2 else covs
+        b, d = means.shape
+        if covs.shape != (b, d, d) or not np.all(np.isfinite(covs)):
             raise ValueError(f"approximation covariance must be a finite ({d}, {d}) matrix")
+        c = covs * _INDEPENDENCE_INFLATION**2
         try:
             self.chol = np.linalg.cholesky(c)
         except np.linalg.LinAlgError:
             raise ValueError("approximation covariance must be positive definite") from None
+        self.mean = means
         self.prec = np.linalg.inv(c)
 
+    def _blocks(self, x: NDArray) -> NDArray:
+        b = self.mean.shape[0]
+        return x.reshape(b, x.shape[0] // b, x.shape[1])
+
     def log_q(self, x: NDArray) -> NDArray:
-        dx = x - self.mean
-        q = np.einsum("ki,ij,kj->k", dx, self.prec, dx)
-        return -0.5 * (_INDEPENDENCE_DOF + self.mean.size) * np.log1p(q / _INDEPENDENCE_DOF)
+        dx = self._blocks(x) - self.mean[:, None, :]
+        q = np.einsum("bki,bij,bkj->bk", dx, self.prec, dx).ravel()
+        return -0.5 * (_INDEPENDENCE_DOF + self.mean.shape[1]) * np.log1p(q / _INDEPENDENCE_DOF)
 
     def __call__(self, x0: NDArray, random) -> tuple[NDArray, NDArray]:
         n, d = x0.shape
-        z = random.standard_normal((n, d)) @ self.chol.T
+        b = self.mean.shape[0]
+        z = np.einsum("bkj,bij->bki", random.standard_normal((b, n // b, d)), self.chol)
         g = random.chisquare(_INDEPENDENCE_DOF, n) / _INDEPENDENCE_DOF
-        x1 = self.mean + z / np.sqrt(g)[:, None]
+        x1 = self.mean.repeat(n // b, axis=0) + z.reshape(n, d) / np.sqrt(g)[:, None]
         return x1, self.log_q(x0) - self.log_q(x1)
 
 
-def _moves(name: str, approximation=None):
+def _block_stretch_move(n_blocks: int, a: float = 2.0):
+    """Stretch move of emcee (Goodman & Weare, scale ``a``) within each of ``n_blocks``.
+
+    The walkers (ensemble-major) form ``n_blocks`` independent ensembles run in one
+    emcee sampler: each ensemble is split at random into two halves, and a walker
+    moves along the line to a random walker of the other half of *its own* ensemble
+    (``z ~ g(z) ∝ 1/sqrt(z)`` on ``[1/a, a]``, acceptance ``z^(d-1) p(x')/p(x)``),
+    so the ensembles never exchange information and stay independent chains. With
+    one block this is :class:`emcee.moves.StretchMove` exactly, vectorised.
+    """
+    import emcee
+
+    class BlockStretchMove(emcee.moves.Move):
+        def propose(self, model, state):
+            n, d = state.coords.shape
+            w = n // n_blocks
+            h = w // 2
+            rnd = model.random
+            # a random balanced split of each ensemble (w is even)
+            perm = np.argsort(rnd.rand(n_blocks, w), axis=1) + (np.arange(n_blocks) * w)[:, None]
+            halves = (perm[:, :h], perm[:, h:])
+            accepted = np.zeros(n, dtype=bool)
+            for split in (0, 1):
+                s_idx, c_idx = halves[split], halves[1 - split]
+                s = state.coords[s_idx]  # (blocks, h, d)
+                z = ((a - 1.0) * rnd.rand(n_blocks, h) + 1.0) ** 2 / a
+                partner = state.coords[
+                    np.take_along_axis(c_idx, rnd.randint(h, size=(n_blocks, h)), 1)
+                ]
+                q = (partner - (partner - s) * z[..., None]).reshape(-1, d)
+                new_lp, _ = model.compute_log_prob_fn(q)
+                idx = s_idx.ravel()
+                lnpdiff = (d - 1.0) * np.log(z.ravel()) + new_lp - state.log_prob[idx]
+                ok = lnpdiff > np.log(rnd.rand(idx.size))
+                state.coords[idx[ok]] = q[ok]
+                state.log_prob[idx[ok]] = new_lp[ok]
+                accepted[idx[ok]] = True
+            return state, accepted
+
+    return BlockStretchMove()
+
+
+def _moves(name: str, approximation=None, n_blocks: int = 1):
+    """The emcee moves of ``name`` for ``n_blocks`` ensembles side by side in one sampler.
+
+    ``approximation`` is ``(mean, cov)`` or ``(means, covs)`` with one per block.
+    ``"de"`` (differential evolution mixes the walkers it is given) needs one block.
+    """
     import emcee
 
     if name == "de":
+        if n_blocks != 1:
+            raise ValueError("differential-evolution moves run one ensemble per sampler")
         return [(emcee.moves.DEMove(), 0.8), (emcee.moves.DESnookerMove(), 0.2)]
+    stretch = _block_stretch_move(n_blocks)
     if name == "independence":
         if approximation is None:
             raise ValueError("moves='independence' needs approximation=(mean, cov)")
-        proposal = _StudentTProposal(*approximation)
-        return [(emcee.moves.MHMove(proposal), 0.8), (emcee.moves.StretchMove(), 0.2)]
-    return None
+        mean, cov = (np.asarray(x, dtype=float) for x in approximation)
+        if mean.ndim == 1:
+            mean = np.broadcast_to(mean, (n_blocks, mean.size))
+            cov = np.broadcast_to(cov, (n_blocks, *cov.shape))
+        proposal = _StudentTProposal(mean, cov)
+        return [(emcee.moves.MHMove(proposal), 0.8), (stretch, 0.2)]
+    return [(stretch, 1.0)]
+
+
+def _sampler_class():
+    """The emcee ``EnsembleSampler`` with a lean vectorised ``compute_log_prob``."""
+    import emcee
+
+    class Sampler(emcee.EnsembleSampler):
+        # emcee converts a vectorised log_prob to scalars walker by walker (looking
+        # for blobs, which bayesmuscle never returns): the same checks, as arrays
+        def compute_log_prob(self, coords):
+            if not self.vectorize or self.params_are_named:
+                return super().compute_log_prob(coords)
+            if np.any(np.isinf(coords)):
+                raise ValueError("At least one parameter value was infinite")
+            if np.any(np.isnan(coords)):
+                raise ValueError("At least one parameter value was NaN")
+            log_prob = np.asarray(self.log_prob_fn(coords), dtype=float).reshape(len(coords))
+            if np.any(np.isnan(log_prob)):
+                raise ValueError("Probability function returned NaN")
+            return log_prob, None
+
+        # emcee copies the Mersenne-Twister state (2.5 kB) into every step's State
+        # for resuming; bayesmuscle resumes only through last_sample(), so the copy
+        # is made there once
+        @property
+        def random_state(self):
+            return None
+
+        @random_state.setter
+        def random_state(self, state):
+            if state is not None:
+                self._random.set_state(state)
+
+        def last_sample(self):
+            """The last state, with the generator's state to continue from."""
+            state = self.get_last_sample()
+            state.random_state = self._random.get_state()
+            return state
+
+    return Sampler
 
 
 def sample(
@@ -436,12 +541,22 @@ def sample(
     n_walkers += n_walkers % 2
     progress = sys.stderr.isatty() if cfg.progress is None else bool(cfg.progress)
 
-    def new_sampler(approx: tuple[ArrayLike, ArrayLike] | None):
-        return emcee.EnsembleSampler(
-            n_walkers, ndim, log_prob, vectorize=vectorize, moves=_moves(cfg.moves, approx)
+    # the independent ensembles run side by side in one emcee sampler (block moves
+    # that never mix them): one vectorised log_prob call and one emcee step serve
+    # all of them; differential evolution needs one sampler per ensemble
+    blocks = 1 if cfg.moves == "de" else cfg.n_ensembles
+    _Sampler = _sampler_class()
+
+    def new_sampler(approx):
+        return _Sampler(
+            n_walkers * blocks,
+            ndim,
+            log_prob,
+            vectorize=vectorize,
+            moves=_moves(cfg.moves, approx, blocks),
         )
 
-    samplers = []
+    starts = []
     for _ in range(cfg.n_ensembles):
         p0 = _initial_walkers(initial, init_scale, n_walkers, ndim, gen)
         if p0.shape != (n_walkers, ndim):
@@ -458,33 +573,58 @@ def sample(
                 f"{label}: could not find starting points with finite log-probability; "
                 "check the initial point and the priors"
             )
+        starts.append((p0, lp))
+    samplers = []
+    for k in range(0, cfg.n_ensembles, blocks):
         state = emcee.State(
-            p0, log_prob=lp, random_state=np.random.RandomState(gen.integers(2**32)).get_state()
+            np.concatenate([p for p, _ in starts[k : k + blocks]]),
+            log_prob=np.concatenate([lp for _, lp in starts[k : k + blocks]]),
+            random_state=np.random.RandomState(gen.integers(2**32)).get_state(),
         )
         samplers.append((new_sampler(approximation), state))
+
+    def desc(g: int, what: str) -> str:
+        if blocks > 1:
+            return f"{label} {what} ({cfg.n_ensembles} ensembles)"
+        return f"{label} {what} {g + 1}/{cfg.n_ensembles}"
 
     # warm-up, then production samplers continuing from the last warm-up state (and
     # random state), with the independence proposal re-fitted to the warm-up if asked
     if cfg.n_warmup > 0:
         for g, (sampler, state) in enumerate(samplers):
-            _run(sampler, state, cfg.n_warmup, progress, f"{label} warm-up {g + 1}")
+            _run(sampler, state, cfg.n_warmup, progress, desc(g, "warm-up"))
         production = []
         for sampler, _ in samplers:
             approx = approximation
             if cfg.adapt and cfg.moves == "independence":
-                approx = _moment_match(sampler.get_chain(), approximation)
-            production.append((new_sampler(approx), sampler.get_last_sample()))
+                warm = sampler.get_chain()
+                fits = [
+                    _moment_match(warm[:, b * n_walkers : (b + 1) * n_walkers], approximation)
+                    for b in range(blocks)
+                ]
+                approx = (np.stack([f[0] for f in fits]), np.stack([f[1] for f in fits]))
+            production.append((new_sampler(approx), sampler.last_sample()))
         samplers = production
+
+    def per_ensemble(x: NDArray) -> NDArray:
+        # (S, blocks * W, ...) of one sampler -> (blocks, S, W, ...)
+        x = x.reshape(x.shape[0], blocks, n_walkers, *x.shape[2:])
+        return np.moveaxis(x, 1, 0)
 
     n_kept = 0
     target = cfg.n_steps
     while True:
         for g, (sampler, state) in enumerate(samplers):
-            desc = f"{label} ensemble {g + 1}/{cfg.n_ensembles}"
             # the first pass starts from the state, extensions continue the chain
-            _run(sampler, state if n_kept == 0 else None, target - n_kept, progress, desc)
+            _run(
+                sampler,
+                state if n_kept == 0 else None,
+                target - n_kept,
+                progress,
+                desc(g, "ensemble"),
+            )
         n_kept = target
-        chains = np.stack([s.get_chain() for s, _ in samplers])  # G,S,W,d
+        chains = np.concatenate([per_ensemble(s.get_chain()) for s, _ in samplers])  # G,S,W,d
         diag, iat = compute_diagnostics(chains, cfg)
         if diag.converged or target >= cfg.max_steps:
             break
@@ -494,7 +634,7 @@ def sample(
         if pileup:
             diag = diag._replace(converged=False, reasons=(*diag.reasons, *pileup))
 
-    lps = np.stack([s.get_log_prob() for s, _ in samplers])  # G,S,W
+    lps = np.concatenate([per_ensemble(s.get_log_prob()) for s, _ in samplers])  # G,S,W
     total = chains.shape[1] * chains.shape[0] * chains.shape[2]
     # thin to about n_keep draws, keeping at least min_draws_per_chain per chain for ArviZ
     thin = max(1, min(math.ceil(total / cfg.n_keep), chains.shape[1] // cfg.min_draws_per_chain))
@@ -630,32 +770,27 @@ def compute_diagnostics(
         The diagnostics and the integrated autocorrelation time per parameter
         [steps] (max over ensembles).
     """
-    import emcee
+    from .mcmc_diagnostics import ess_bulk as _ess_bulk
+    from .mcmc_diagnostics import ess_tail as _ess_tail
+    from .mcmc_diagnostics import integrated_time, rhat_rank
 
     cfg = config or SamplerConfig()
-    az = arviz()
     G, S, W, d = chains.shape
     iat = np.zeros(d)
     for g in range(G):
-        tau = emcee.autocorr.integrated_time(chains[g], tol=0, quiet=True)
+        tau = integrated_time(chains[g])
         iat = np.maximum(iat, np.nan_to_num(tau, nan=np.inf))
     walker_chains = np.transpose(chains, (0, 2, 1, 3)).reshape(G * W, S, d)
     ensemble_chains = chains.reshape(G, S * W, d)
-    ess_b, ess_t, rhat = [], [], []
+    # a parameter that never moved has no ESS and an infinite R-hat
+    stuck = np.ptp(walker_chains.reshape(-1, d), axis=0) == 0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        for j in range(d):
-            x = walker_chains[..., j]
-            if np.ptp(x) == 0:
-                ess_b.append(0.0)
-                ess_t.append(0.0)
-                rhat.append(math.inf)
-                continue
-            ess_b.append(float(az.ess(x, method="bulk")))
-            ess_t.append(float(az.ess(x, method="tail")))
-            rhat.append(float(az.rhat(ensemble_chains[..., j])) if G > 1 else math.nan)
+        ess_b = np.where(stuck, 0.0, _ess_bulk(walker_chains))
+        ess_t = np.where(stuck, 0.0, _ess_tail(walker_chains))
+        rhat = np.where(stuck, math.inf, rhat_rank(ensemble_chains)) if G > 1 else None
     ess_bulk, ess_tail = float(np.min(ess_b)), float(np.min(ess_t))
-    rhat_max = float(np.max(rhat)) if G > 1 else math.nan
+    rhat_max = float(np.max(rhat)) if rhat is not None else math.nan
     iat_max = float(np.max(iat))
     reasons = []
     if G > 1 and not rhat_max <= cfg.rhat_max:

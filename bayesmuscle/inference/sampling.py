@@ -60,14 +60,17 @@ __all__ = [
     "Summary",
     "arviz",
     "boundary_pileup",
+    "compact_inference_data",
     "compute_diagnostics",
     "diagnostics_of",
+    "fold_walkers",
     "laplace",
     "load_netcdf",
     "sample",
     "save_netcdf",
     "summarize",
     "to_inference_data",
+    "units_of",
 ]
 
 
@@ -96,8 +99,9 @@ class SamplerConfig:
     max_steps : int, default 6400
         Largest number of kept steps per ensemble after extensions.
     n_keep : int, default 4000
-        Approximate number of draws stored in total (across all walkers); the
-        chain is thinned to it. Diagnostics use the unthinned chain.
+        Largest number of draws kept in total (across all walkers); the chain is
+        thinned to about its bulk ESS within ``[STORED_MIN_DRAWS,
+        min(n_keep, STORED_MAX_DRAWS)]``. Diagnostics use the unthinned chain.
     min_ess : float, default 400
         Required bulk and tail effective sample size (smallest over parameters).
     rhat_max : float, default 1.01
@@ -116,8 +120,8 @@ class SamplerConfig:
     progress : bool or None, default None
         Show a progress bar; ``None`` means only when stderr is a terminal.
     min_draws_per_chain : int, default 100
-        Thinning to ``n_keep`` keeps at least this many draws per chain (for
-        ArviZ's per-chain diagnostics on the stored draws).
+        Thinning to ``n_keep`` keeps at least this many draws per ensemble (the
+        chains of the ArviZ ``InferenceData``, for ArviZ's per-chain diagnostics).
     adapt : bool, default False
         With ``moves="independence"``: after the warm-up, re-fit each ensemble's
         proposal to the mean and covariance of the second half of its own warm-up
@@ -261,7 +265,7 @@ class MCMCResult(NamedTuple):
         Layout of the chains.
     thin : int
         Thinning applied to the stored draws (at least
-        ``SamplerConfig.min_draws_per_chain`` draws per chain are kept where the
+        ``SamplerConfig.min_draws_per_chain`` draws per ensemble are kept where the
         chain is that long).
     acceptance : numpy.ndarray
         Acceptance fraction per chain.
@@ -288,6 +292,13 @@ class MCMCResult(NamedTuple):
         """All draws, shape ``(n_chains * n_draws, n_dim)``."""
         return self.samples.reshape(-1, self.samples.shape[-1])
 
+
+#: Draws :func:`sample` keeps (and a result stores): the run's smallest bulk ESS, at
+#: least :data:`STORED_MIN_DRAWS` and at most :data:`STORED_MAX_DRAWS` (and
+#: ``n_keep``). The chain is thinned to it: thinning a chain to its ESS loses little
+#: of the ESS, and the stored draws are the summarised ones.
+STORED_MIN_DRAWS = 1000
+STORED_MAX_DRAWS = 2000
 
 LogProb = Callable[[NDArray[np.float64]], Any]
 Initial = ArrayLike | Callable[[np.random.Generator, int], NDArray[np.float64]]
@@ -635,9 +646,7 @@ def sample(
             diag = diag._replace(converged=False, reasons=(*diag.reasons, *pileup))
 
     lps = np.concatenate([per_ensemble(s.get_log_prob()) for s, _ in samplers])  # G,S,W
-    total = chains.shape[1] * chains.shape[0] * chains.shape[2]
-    # thin to about n_keep draws, keeping at least min_draws_per_chain per chain for ArviZ
-    thin = max(1, min(math.ceil(total / cfg.n_keep), chains.shape[1] // cfg.min_draws_per_chain))
+    thin = _thinning(chains.shape[1], cfg.n_ensembles * n_walkers, diag.ess_bulk_min, cfg)
     # (G, S, W, d) -> (G*W, S, d), ensemble-major chains
     samples = np.transpose(chains[:, ::thin], (0, 2, 1, 3)).reshape(
         cfg.n_ensembles * n_walkers, -1, ndim
@@ -654,6 +663,21 @@ def sample(
     return MCMCResult(
         samples, log_p, names, cfg.n_ensembles, n_walkers, thin, acceptance, iat, diag
     )
+
+
+def _thinning(n_steps: int, n_chains: int, ess: float, cfg: SamplerConfig) -> int:
+    """Stride over steps keeping about the run's ESS of draws (module docstring).
+
+    The kept draws number at most the target ``clip(ess, STORED_MIN_DRAWS,
+    min(n_keep, STORED_MAX_DRAWS))`` and at least ``min_draws_per_chain`` per ensemble
+    where the chain is that long, so that what is stored is what was summarised.
+    """
+    cap = min(cfg.n_keep, STORED_MAX_DRAWS)
+    target = min(max(ess, STORED_MIN_DRAWS), cap) if math.isfinite(ess) else cap
+    steps = max(1, int(target) // n_chains)
+    walkers = n_chains // cfg.n_ensembles
+    steps = max(steps, math.ceil(cfg.min_draws_per_chain / walkers))
+    return max(1, math.ceil(n_steps / steps))
 
 
 def _run(sampler, state, n: int, progress: bool, desc: str) -> None:
@@ -812,6 +836,116 @@ def compute_diagnostics(
 # ---------------------------------------------------------------------------
 
 
+#: Units of the variables bayesmuscle's models store, by exact name ("1": dimensionless).
+UNITS: dict[str, str] = {
+    "Pi_d": "1",
+    "Pi_T": "1",
+    "Pi_T_decrement": "1",
+    "Pi_T_frequency": "1",
+    "r_alpha": "1",
+    "beta": "1",
+    "beta_0": "1",
+    "n": "1",
+    "n_0": "1",
+    "f": "Hz",
+    "f_0": "Hz",
+    "omega": "rad/s",
+    "omega_0": "rad/s",
+    "lp": "log density (nats)",
+    "acceptance_rate": "1",
+}
+
+#: Units implied by a name's ending (checked longest first).
+_UNIT_SUFFIXES: tuple[tuple[str, str], ...] = (
+    ("_n_per_m", "N/m"),
+    ("_per_s", "1/s"),
+    ("_rad_s", "rad/s"),
+    ("_m_s2", "m/s^2"),
+    ("_ms", "ms"),
+    ("_hz", "Hz"),
+    ("_s", "s"),
+)
+
+
+def units_of(name: str, units: Mapping[str, str] | None = None) -> str | None:
+    """Units of a stored variable: ``units[name]``, :data:`UNITS`, or the name's ending.
+
+    Log-scale variables (``log_``/``ln_``/``log1p_`` prefixes) and the tap scatter
+    (``sigma_*``, sd of a log) are marked as logs; unknown names give ``None``.
+    """
+    if units and name in units:
+        return units[name]
+    if name in UNITS:
+        return UNITS[name]
+    base = name
+    for suffix in ("_obs", "_rep"):
+        if base.endswith(suffix):
+            base = base[: -len(suffix)]
+    if base in UNITS:
+        return UNITS[base]
+    for prefix in ("log1p_", "log_", "ln_"):
+        if base.startswith(prefix):
+            inner = units_of(base[len(prefix) :])
+            return f"{prefix.rstrip('_')} of {inner}" if inner else prefix.rstrip("_")
+    if base.startswith("sigma_"):
+        return "1 (sd of a natural log)"
+    for suffix, unit in _UNIT_SUFFIXES:
+        if base.endswith(suffix):
+            return unit
+    return None
+
+
+def fold_walkers(x: ArrayLike, n_ensembles: int, n_walkers: int) -> NDArray:
+    """Walker chains ``(n_ensembles * n_walkers, n_steps, ...)`` as ensemble chains.
+
+    Returns shape ``(n_ensembles, n_walkers * n_steps, ...)``: draw ``w * n_steps + s``
+    of chain ``g`` is step ``s`` of walker ``w`` of ensemble ``g`` (walker-major, so that
+    ArviZ's autocorrelation-based ESS of a chain sees each walker's own sequence).
+    """
+    x = np.asarray(x)
+    if x.ndim < 2 or x.shape[0] != n_ensembles * n_walkers:
+        raise ValueError(
+            f"expected {n_ensembles * n_walkers} walker chains first, got shape {x.shape}"
+        )
+    return x.reshape(n_ensembles, n_walkers * x.shape[1], *x.shape[2:])
+
+
+def _dataset(
+    arrays: Mapping[str, ArrayLike],
+    dims: Mapping[str, Sequence[str]],
+    coords: Mapping[str, ArrayLike],
+    *,
+    sampled: bool,
+    units: Mapping[str, str] | None,
+    attrs: Mapping[str, Any],
+):
+    """An ``xarray.Dataset`` of one group, built directly (``az.from_dict`` is slow).
+
+    ArviZ's conventions: dimensions ``chain``, ``draw``, and ``<name>_dim_<i>`` for the
+    unnamed ones.
+    """
+    import xarray as xr
+
+    data_vars: dict[str, Any] = {}
+    used: dict[str, int] = {}
+    for name, value in arrays.items():
+        a = np.asarray(value)
+        lead = ["chain", "draw"] if sampled else []
+        own = list(dims.get(name, ()))
+        n_own = a.ndim - len(lead)
+        own += [f"{name}_dim_{i}" for i in range(len(own), n_own)]
+        names = [*lead, *own[:n_own]]
+        for dim, size in zip(names, a.shape, strict=True):
+            used[dim] = size
+        unit = units_of(name, units)
+        data_vars[name] = xr.Variable(names, a, attrs={"units": unit} if unit else None)
+    coord_values = {
+        dim: np.asarray(coords[dim]) if dim in coords else np.arange(size)
+        for dim, size in used.items()
+    }
+    return xr.Dataset(data_vars, coords=coord_values, attrs=dict(attrs))
+
+
 def to_inference_data(
     result: MCMCResult,
     *,
@@ -823,8 +957,16 @@ def to_inference_data(
     coords: Mapping[str, ArrayLike] | None = None,
     dims: Mapping[str, Sequence[str]] | None = None,
     attrs: Mapping[str, Any] | None = None,
+    units: Mapping[str, str] | None = None,
 ):
     """Build an ArviZ ``InferenceData`` from an :class:`MCMCResult`.
+
+    Chains
+        Each independent ensemble is one ArviZ chain, its walkers' draws folded into
+        the chain's draws (:func:`fold_walkers`): ``az.summary`` gives R-hat across
+        ensembles, ``az.plot_trace`` draws one line per ensemble. Arrays given with
+        one leading row per walker chain (``result.samples.shape[:2]``) are folded
+        the same way. Draws are float32 (observed and constant data unchanged).
 
     Parameters
     ----------
@@ -838,28 +980,42 @@ def to_inference_data(
         Pointwise log-likelihood arrays ``(n_chains, n_draws, n_obs...)`` for
         ``az.loo``.
     posterior_predictive, observed_data, constant_data : mapping, optional
-        Further groups.
+        Further groups. ArviZ pairs an observed variable with the predictive one of
+        the same name (``az.plot_ppc``).
     coords, dims : mapping, optional
         As in :func:`arviz.from_dict`.
     attrs : mapping, optional
         Extra attributes (str, int, float) stored on the posterior group.
+    units : mapping, optional
+        Units of variables (``attrs["units"]``), over :func:`units_of`'s defaults.
 
     Returns
     -------
     arviz.InferenceData
-        ``sample_stats`` holds ``lp`` and ``acceptance_rate``; the posterior's
-        attributes hold the run layout and the diagnostics (``diagnostics`` as
-        JSON, also ``converged`` as 0/1).
+        ``sample_stats`` holds ``lp`` and ``acceptance_rate`` (of each draw's walker);
+        the posterior's attributes hold the run layout and the diagnostics
+        (``diagnostics`` as JSON, also ``converged`` as 0/1).
     """
     az = arviz()
+    G, W = int(result.n_ensembles), int(result.n_walkers)
+
+    def fold(group: Mapping[str, ArrayLike] | None) -> dict[str, NDArray]:
+        # float32 draws: 7 significant digits, far below any Monte Carlo error, and
+        # what is stored is what is summarised
+        out = {}
+        for k, v in (group or {}).items():
+            x = fold_walkers(v, G, W)
+            out[k] = x.astype(np.float32) if x.dtype == np.float64 else x
+        return out
+
     if transform is None:
         posterior = {name: result.draws(name) for name in result.names}
     else:
         posterior = dict(transform(result.samples))
-    n_chains, n_draws = result.log_prob.shape
+    n_steps = result.log_prob.shape[1]
     sample_stats = {
         "lp": result.log_prob,
-        "acceptance_rate": np.broadcast_to(result.acceptance[:, None], (n_chains, n_draws)).copy(),
+        "acceptance_rate": np.broadcast_to(result.acceptance[:, None], (G * W, n_steps)),
     }
     diag = result.diagnostics
     all_attrs: dict[str, Any] = {
@@ -868,25 +1024,49 @@ def to_inference_data(
         "n_ensembles": int(result.n_ensembles),
         "n_walkers_per_ensemble": int(result.n_walkers),
         "thin": int(result.thin),
+        "draw_layout": _FOLDED,
         "sampled_parameters": ",".join(result.names),
         "diagnostics": json.dumps(diag.to_dict()),
         "converged": int(diag.converged),
     }
     all_attrs.update(attrs or {})
+    dims_ = dims or {}
+    coords_ = coords or {}
+    stamp = {"created_at": _now_iso(), "arviz_version": az.__version__}
+    groups: dict[str, Any] = {
+        "posterior": _dataset(
+            fold(posterior), dims_, coords_, sampled=True, units=units, attrs=stamp | all_attrs
+        ),
+        "sample_stats": _dataset(
+            fold(sample_stats), dims_, coords_, sampled=True, units=units, attrs=stamp
+        ),
+    }
+    for name, group in (
+        ("log_likelihood", log_likelihood),
+        ("posterior_predictive", posterior_predictive),
+    ):
+        if group:
+            groups[name] = _dataset(
+                fold(group), dims_, coords_, sampled=True, units=units, attrs=stamp
+            )
+    for name, group in (("observed_data", observed_data), ("constant_data", constant_data)):
+        if group:
+            groups[name] = _dataset(group, dims_, coords_, sampled=False, units=units, attrs=stamp)
     with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="More chains", category=UserWarning)
-        idata = az.from_dict(
-            posterior=posterior,
-            sample_stats=sample_stats,
-            log_likelihood=dict(log_likelihood) if log_likelihood else None,
-            posterior_predictive=dict(posterior_predictive) if posterior_predictive else None,
-            observed_data=dict(observed_data) if observed_data else None,
-            constant_data=dict(constant_data) if constant_data else None,
-            coords=dict(coords) if coords else None,
-            dims={k: list(v) for k, v in dims.items()} if dims else None,
-        )
-    idata.posterior.attrs.update(all_attrs)
-    return idata
+        warnings.simplefilter("ignore", UserWarning)
+        return az.InferenceData(**groups)
+
+
+#: ``draw_layout`` of InferenceData written by :func:`to_inference_data`: one chain per
+#: ensemble. Files without it (earlier versions) have one chain per walker and are
+#: folded by :func:`load_netcdf`.
+_FOLDED = "ensemble chains, draw = walker * n_steps + step"
+
+
+def _now_iso() -> str:
+    from datetime import UTC, datetime
+
+    return datetime.now(UTC).isoformat()
 
 
 def diagnostics_of(idata) -> Diagnostics:
@@ -903,23 +1083,105 @@ def _version() -> str:
     return __version__
 
 
-def save_netcdf(idata, path: str | os.PathLike[str]) -> Path:
+#: Groups whose draws are stored as float32 (7 significant digits, far below the
+#: Monte Carlo error of any summary).
+_FLOAT32_GROUPS = ("posterior", "log_likelihood", "posterior_predictive", "sample_stats")
+_ZLIB = {"zlib": True, "complevel": 4, "shuffle": True}
+#: Smaller arrays are stored as they are (a compressed array needs a chunk index).
+_COMPRESS_MIN_BYTES = 1024
+
+
+def compact_inference_data(idata, *, predictive: bool = False, max_draws: int = STORED_MAX_DRAWS):
+    """A small copy of an InferenceData for storage (the caller's object is untouched).
+
+    * At most ``max_draws`` draws (a stride in every chain; :func:`sample` already
+      keeps about the run's ESS, at most :data:`STORED_MAX_DRAWS`).
+    * Draws as float32 (as :func:`to_inference_data` makes them); observed and
+      constant data as they are.
+    * No ``posterior_predictive`` group unless ``predictive``; ``sample_stats`` keeps
+      ``lp`` only (``acceptance_rate`` repeats one number per walker).
+
+    The posterior's attributes record ``stored_thin`` (the stride, 1 for results of
+    :func:`sample`).
+    """
+    groups = {}
+    post = idata.posterior
+    n_total = int(post.sizes.get("chain", 1)) * int(post.sizes.get("draw", 1))
+    stride = max(1, math.ceil(n_total / max(max_draws, 1)))
+    for name in idata.groups():
+        if name == "posterior_predictive" and not predictive:
+            continue
+        ds = getattr(idata, name)
+        if name == "sample_stats" and "acceptance_rate" in ds:
+            ds = ds.drop_vars("acceptance_rate")
+        if "draw" in ds.dims and stride > 1:
+            ds = ds.isel(draw=slice(None, None, stride))
+        if name in _FLOAT32_GROUPS:
+            ds = ds.map(_as_float32)
+        groups[name] = ds
+    groups["posterior"] = groups["posterior"].assign_attrs(stored_thin=int(stride))
+    return type(idata)(**groups)
+
+
+def _as_float32(v):
+    return v.astype(np.float32) if v.dtype == np.float64 else v
+
+
+def save_netcdf(
+    idata,
+    path: str | os.PathLike[str],
+    *,
+    compact: bool = True,
+    predictive: bool = False,
+) -> Path:
     """Save an InferenceData as netCDF (h5netcdf), atomically (temporary file + rename).
 
     Parameters
     ----------
     idata : arviz.InferenceData
     path : str or path-like
+    compact : bool, default True
+        Store :func:`compact_inference_data` of it (float32 draws thinned to the ESS,
+        no predictive draws unless ``predictive``); ``False``: every group and draw
+        as it is. Either way arrays are compressed (zlib, byte shuffle) and the file
+        is in HDF5's latest format (:func:`_write_groups`).
+    predictive : bool, default False
+        Keep the ``posterior_predictive`` group in a compact file.
 
     Returns
     -------
     pathlib.Path
     """
     p = Path(path)
+    if compact:
+        idata = compact_inference_data(idata, predictive=predictive)
     # the free disk space is checked first: HDF5 crashes the process on a full disk
     with atomic_path(p, expected_bytes=_nbytes(idata)) as tmp:
-        idata.to_netcdf(tmp)
+        _write_groups(idata, tmp)
     return p
+
+
+def _write_groups(idata, path: Path) -> None:
+    """Every group of ``idata`` into one netCDF-4 file, in one HDF5 session.
+
+    As ``InferenceData.to_netcdf`` (one netCDF group per ArviZ group, read back by
+    ``az.from_netcdf``), with zlib and byte shuffle on every array of at least 1 kB,
+    and HDF5's latest file format (readable by HDF5 >= 1.10): its compact object
+    headers and chunk indices halve the overhead of a file of a few dozen small
+    arrays, which is most of a stored analysis.
+    """
+    import h5netcdf
+    from xarray.backends import H5NetCDFStore
+
+    with h5netcdf.File(path, "w", libver="latest") as f:
+        for group in idata.groups():
+            ds = getattr(idata, group)
+            encoding = {
+                k: dict(_ZLIB)
+                for k, v in ds.variables.items()
+                if v.ndim > 0 and v.dtype.kind in "fiub" and v.nbytes >= _COMPRESS_MIN_BYTES
+            }
+            ds.dump_to_store(H5NetCDFStore(f, group=group, mode="a"), encoding=encoding)
 
 
 def _nbytes(idata) -> int:
@@ -931,8 +1193,39 @@ def _nbytes(idata) -> int:
     return total
 
 
+def _fold_old_layout(idata):
+    """An InferenceData of an earlier version (one chain per walker) with ensemble chains."""
+    attrs = idata.posterior.attrs
+    if "draw_layout" in attrs:
+        return idata
+    g = int(attrs.get("n_ensembles", 0))
+    w = int(attrs.get("n_walkers_per_ensemble", 1))
+    if w <= 1 or g < 1 or idata.posterior.sizes.get("chain") != g * w:
+        return idata
+    import xarray as xr
+
+    def fold(ds):
+        if "chain" not in ds.dims:
+            return ds
+        out = {}
+        for k, v in ds.data_vars.items():
+            x = np.asarray(v.values)
+            out[k] = xr.Variable(v.dims, fold_walkers(x, g, w), attrs=v.attrs)
+        coords = {c: ds.coords[c] for c in ds.coords if c not in ("chain", "draw")}
+        n_draw = w * ds.sizes["draw"]
+        coords |= {"chain": np.arange(g), "draw": np.arange(n_draw)}
+        return xr.Dataset(out, coords=coords, attrs=ds.attrs)
+
+    groups = {name: fold(getattr(idata, name)) for name in idata.groups()}
+    groups["posterior"] = groups["posterior"].assign_attrs(draw_layout=_FOLDED)
+    return type(idata)(**groups)
+
+
 def load_netcdf(path: str | os.PathLike[str]):
     """Load an InferenceData saved by :func:`save_netcdf`.
+
+    Files of earlier versions, with one chain per emcee walker, are returned with one
+    chain per ensemble (:func:`fold_walkers`), as new ones are.
 
     Raises
     ------
@@ -957,7 +1250,7 @@ def load_netcdf(path: str | os.PathLike[str]):
     idata = idata.map(lambda ds: ds.load(), inplace=False)
     for group in idata.groups():
         getattr(idata, group).close()
-    return idata
+    return _fold_old_layout(idata)
 
 
 # ---------------------------------------------------------------------------

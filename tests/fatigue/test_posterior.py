@@ -119,6 +119,10 @@ def test_fit_recovers_known_parameters(full_fit):
     assert res.summaries["tau_F_s"].sd < 0.25 * TRUTH.tau_F_s
 
 
+#: float32 draws: a few units of 2^-24 relative.
+RTOL_FLOAT32 = 1e-6
+
+
 def test_result_contract_and_inference_data(full_fit):
     d = full_fit.to_dict()
     assert list(d) == [*FATIGUE_PARAMETERS, "diagnostics", "prior_only", "note"]
@@ -148,8 +152,10 @@ def test_result_contract_and_inference_data(full_fit):
     t = idata.constant_data["time_s"].values
     u = idata.constant_data["activation"].values
     grid = post["time_grid_s"].values
+    # draws are stored as float32: the closed form of the rounded parameters agrees to
+    # a few float32 ulps
     np.testing.assert_allclose(
-        post["c"][k].values, simulate_capacity(t, u, cv, at_s=grid), rtol=RTOL_CLOSED
+        post["c"][k].values, simulate_capacity(t, u, cv, at_s=grid), rtol=RTOL_FLOAT32
     )
 
 

@@ -236,14 +236,21 @@ def test_truth_inside_95_hdi(result):
         assert summ.hdi_low <= value <= summ.hdi_high
 
 
+#: Stored draws are float32: a quantity derived in float64 and rounded, against the
+#: same relation applied to rounded draws, agree to a few float32 ulps (2^-24 each).
+RTOL_FLOAT32 = 1e-6
+
+
 def test_derived_quantities_per_draw(result):
     post = result.idata.posterior
     beta, f = np.asarray(post["beta"]), np.asarray(post["f_hz"])
-    np.testing.assert_allclose(post["n"], n_from_beta(beta), rtol=1e-12)
-    np.testing.assert_allclose(post["alpha_per_s"], beta * f, rtol=1e-12)
-    np.testing.assert_allclose(post["omega_d_rad_s"], 2 * np.pi * f, rtol=1e-12)
+    np.testing.assert_allclose(post["n"], n_from_beta(beta), rtol=RTOL_FLOAT32)
+    np.testing.assert_allclose(post["alpha_per_s"], beta * f, rtol=RTOL_FLOAT32)
+    np.testing.assert_allclose(post["omega_d_rad_s"], 2 * np.pi * f, rtol=RTOL_FLOAT32)
     n = np.asarray(post["n"])
-    np.testing.assert_allclose(post["omega_n_rad_s"], 2 * np.pi * f / np.sqrt(1 - n**2))
+    np.testing.assert_allclose(
+        post["omega_n_rad_s"], 2 * np.pi * f / np.sqrt(1 - n**2), rtol=RTOL_FLOAT32
+    )
     truth = _tap(seed=3).truth
     sigma = np.asarray(post["sigma_m_s2"])
     assert abs(sigma.mean() - truth.noise_sd_m_s2) < Z_MAX * sigma.std()

@@ -52,8 +52,10 @@ Assumptions (PHYSICS.md section 4)
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
+import sys
 from collections import defaultdict
 from collections.abc import Callable, Mapping, Sequence
 from types import MappingProxyType
@@ -67,6 +69,7 @@ from .errors import InputError
 from .inference.sampling import SamplerConfig, Summary, summarize
 from .inference.state import (
     MODELS,
+    STATE_SAMPLER_CONFIG,
     StatePrior,
     StateResult,
     analyze_condition,
@@ -396,6 +399,7 @@ def analyze_export(
     dayfirst: bool | None = None,
     singles: bool = True,
     fit: bool = True,
+    progress: bool | None = None,
     rng: RNGLike = None,
 ) -> ExportAnalysis:
     """Analyse a device export: per-condition posteriors and reference/loaded pairs.
@@ -426,6 +430,9 @@ def analyze_export(
     fit : bool, default True
         ``False``: only the device's own quantities of every condition (closed form,
         fast): no decrement/frequency posteriors (NaN columns), no pairs.
+    progress : bool or None, default None
+        A progress bar over the fits on stderr; ``None``: only when stderr is a
+        terminal. The fits' own sampler bars are off.
     rng : numpy.random.Generator, int or None
         With an int seed, each fit's seed is :func:`~bayesmuscle._random.labelled_seed`
         of it and the fit's condition keys, so a pair's numbers do not depend on which
@@ -505,21 +512,15 @@ def analyze_export(
     # one seed per fit from the base seed and the fit's names: a pair's numbers do not
     # depend on which other conditions were selected
     base = int(as_generator(rng).integers(2**62)) if not isinstance(rng, int) else rng
+    # the export's bar is the progress: the fits' own sampler bars are off
+    config = dataclasses.replace(config or STATE_SAMPLER_CONFIG, progress=False)
     jobs_p = [
         (taps(r), taps(t), model, prior, config, labelled_seed(base, "pair", *r, *t))
         for r, t in pairs
     ]
     singles_ = singles_ if singles and fit else []
     jobs_s = [(taps(k), prior, config, labelled_seed(base, "condition", *k)) for k in singles_]
-    if workers > 1 and len(jobs_p) + len(jobs_s) > 1:
-        # fork: the workers start at once with everything imported (spawn would import
-        # the stack anew in each); BLAS is limited to one thread as in batches
-        with local_pool(workers, start_method="fork") as ex:
-            res_p = list(ex.map(_fit_pair, jobs_p, chunksize=4))
-            res_s = list(ex.map(_fit_condition, jobs_s, chunksize=4))
-    else:
-        res_p = [_fit_pair(j) for j in jobs_p]
-        res_s = [_fit_condition(j) for j in jobs_s]
+    res_p, res_s = _run_fits(jobs_p, jobs_s, workers, progress)
     results: dict = {}
     cond_rows, pair_rows = [], []
     for (ref, load), res in zip(pairs, res_p, strict=True):
@@ -568,6 +569,41 @@ def analyze_export(
             }
         ),
     )
+
+
+def _run_fits(jobs_p: list, jobs_s: list, workers: int, progress: bool | None):
+    """The pair and single-condition fits, in ``workers`` processes, with a progress bar."""
+    from tqdm.auto import tqdm
+
+    show = sys.stderr.isatty() if progress is None else bool(progress)
+    n = len(jobs_p) + len(jobs_s)
+    bar = tqdm(
+        total=n,
+        desc="export fits",
+        unit="fit",
+        disable=not show or n == 0,
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
+    with bar:
+        if workers > 1 and n > 1:
+            # fork: the workers start at once with everything imported (spawn would
+            # import the stack anew in each); BLAS is limited to one thread as in batches
+            with local_pool(workers, start_method="fork") as ex:
+                res_p = _collect(ex.map(_fit_pair, jobs_p, chunksize=2), bar)
+                res_s = _collect(ex.map(_fit_condition, jobs_s, chunksize=2), bar)
+        else:
+            res_p = _collect(map(_fit_pair, jobs_p), bar)
+            res_s = _collect(map(_fit_condition, jobs_s), bar)
+    return res_p, res_s
+
+
+def _collect(results, bar) -> list:
+    out = []
+    for r in results:
+        out.append(r)
+        bar.update(1)
+    return out
 
 
 def _too_few(groups: Mapping[tuple, Any], pairs: Sequence[tuple]) -> list[dict[str, Any]]:

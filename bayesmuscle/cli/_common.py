@@ -43,12 +43,19 @@ def add_json(parser: argparse.ArgumentParser) -> None:
 
 
 def add_progress(parser: argparse.ArgumentParser) -> None:
-    """Add ``--progress/--no-progress`` (default: a bar only on a terminal)."""
+    """Add ``--progress/--no-progress`` and ``--quiet`` (default: bars only on a terminal)."""
     parser.add_argument(
         "--progress",
         action=argparse.BooleanOptionalAction,
         default=None,
-        help="show progress bars (default: only when stderr is a terminal)",
+        help="show progress bars on stderr (default: only when stderr is a terminal)",
+    )
+    parser.add_argument(
+        "--quiet",
+        dest="progress",
+        action="store_const",
+        const=False,
+        help="no progress bars (as --no-progress)",
     )
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import io
 import json
 import sys
@@ -14,6 +15,7 @@ from ..errors import InputError
 from ..recording import atomic_write_text, read_tap_csv
 from ._common import (
     add_json,
+    add_progress,
     add_seed,
     check_output_dir,
     check_workers,
@@ -47,6 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_seed(p)
     add_json(p)
+    add_progress(p)
     p.set_defaults(func=run)
 
 
@@ -66,7 +69,12 @@ def _run(args: argparse.Namespace) -> int:
     from .._parallel import cores
     from ..device import device_parameters
     from ..export import analyze_export, shared_alpha_check
-    from ..inference.state import analyze_state, plot_state, save_state_result
+    from ..inference.state import (
+        STATE_SAMPLER_CONFIG,
+        analyze_state,
+        plot_state,
+        save_state_result,
+    )
     from ..plots import plot_tension_surface, plot_universal_curve
 
     workers = check_workers(args.workers) or cores()
@@ -97,7 +105,9 @@ def _run(args: argparse.Namespace) -> int:
         rows.append((Path(rec.source).name, dev.F_hz, dev.D, dev.S_n_per_m, dev.R_ms, dev.C))
     print("Example muscle, device-style parameters per tap:")
     print(format_table(rows, ["file", "F_hz", "D", "S_n_per_m", "R_ms", "C"]))
-    state = analyze_state(relaxed, tensed, compare=True, rng=args.seed)
+    # a few seconds: no sampler bars (the export below has its own)
+    quiet = dataclasses.replace(STATE_SAMPLER_CONFIG, progress=False)
+    state = analyze_state(relaxed, tensed, compare=True, config=quiet, rng=args.seed)
     save_state_result(state, out / "example_state.nc")
     plot_state(state, relaxed, tensed, rng=args.seed).savefig(out / "example_state.png", dpi=120)
     result = state.to_dict()
@@ -125,6 +135,7 @@ def _run(args: argparse.Namespace) -> int:
         reference="Prone",
         loaded="Sit.",
         workers=workers,
+        progress=args.progress,
         rng=args.seed,
     )
     from .._io import spreadsheet_safe_frame

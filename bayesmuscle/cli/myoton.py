@@ -16,6 +16,7 @@ from ..inference.state import MODELS
 from ..recording import atomic_write_text
 from ._common import (
     add_json,
+    add_progress,
     add_seed,
     check_output_file,
     check_workers,
@@ -174,6 +175,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_seed(p)
     add_json(p)
+    add_progress(p)
     p.set_defaults(func=run)
 
 
@@ -218,6 +220,7 @@ def run(args: argparse.Namespace) -> int:
         encoding=args.encoding,
         dayfirst=args.dayfirst,
         fit=not args.device_only,
+        progress=args.progress,
         rng=args.seed,
     )
     print_notes(result.notes, result.dropped)

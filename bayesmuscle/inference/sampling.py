@@ -1041,15 +1041,20 @@ def to_inference_data(
             fold(sample_stats), dims_, coords_, sampled=True, units=units, attrs=stamp
         ),
     }
-    for name, group in (
+    sampled_groups: tuple[tuple[str, Mapping[str, Any] | None], ...] = (
         ("log_likelihood", log_likelihood),
         ("posterior_predictive", posterior_predictive),
-    ):
+    )
+    for name, group in sampled_groups:
         if group:
             groups[name] = _dataset(
                 fold(group), dims_, coords_, sampled=True, units=units, attrs=stamp
             )
-    for name, group in (("observed_data", observed_data), ("constant_data", constant_data)):
+    data_groups: tuple[tuple[str, Mapping[str, Any] | None], ...] = (
+        ("observed_data", observed_data),
+        ("constant_data", constant_data),
+    )
+    for name, group in data_groups:
         if group:
             groups[name] = _dataset(group, dims_, coords_, sampled=False, units=units, attrs=stamp)
     with warnings.catch_warnings():

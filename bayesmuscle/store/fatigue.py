@@ -235,7 +235,7 @@ def history_trend(
             "a trend needs at least 3 analysed sessions"
             + (" (device conditions with 4 or more taps)" if quantity != "Pi_T" else ""),
         )
-    order = np.argsort([_time_key(s) for s in sessions], kind="stable")
+    order = sorted(range(len(sessions)), key=lambda i: _time_key(sessions[i]))
     sessions = [sessions[i] for i in order]
     return fit_trend(
         session_times(tuple(sessions)),

@@ -112,12 +112,13 @@ def test_db_add_on_a_full_disk_exits_2_and_keeps_the_store(tmp_path, monkeypatch
     if how == "free space":
         monkeypatch.setattr(_io.shutil, "disk_usage", lambda _: _Usage(10**9, 10**9, 1000))
     else:
-        import arviz
+        from bayesmuscle.inference import sampling
 
-        def full(self, *args, **kwargs):
+        def full(*args, **kwargs):
             raise OSError(errno.ENOSPC, "No space left on device")
 
-        monkeypatch.setattr(arviz.InferenceData, "to_netcdf", full)
+        # the writer every stored analysis goes through
+        monkeypatch.setattr(sampling, "_write_groups", full)
     args = [
         "db",
         "add",

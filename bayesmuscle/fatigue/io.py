@@ -24,6 +24,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..inference.sampling import Diagnostics, load_netcdf, save_netcdf, summarize
+from .identify import Identifiability
 from .posterior import FatiguePrior, FatigueResult
 from .probes import ProbePosteriors
 from .series import ProbeSeries
@@ -90,6 +91,9 @@ def save_fatigue_result(result: FatigueResult, path: str | os.PathLike[str]) -> 
         "n_trials": int(result.n_trials),
         "probes": _probes_to_dict(result.probes),
         "seed": result.seed,
+        "identifiability": (
+            None if result.identifiability is None else result.identifiability.to_dict()
+        ),
     }
     idata = copy.copy(result.idata)
     idata.posterior = result.idata.posterior.copy(deep=False)  # its own attrs
@@ -127,4 +131,16 @@ def load_fatigue_result(path: str | os.PathLike[str]) -> FatigueResult:
         n_trials=int(rest["n_trials"]),
         probes=_probes_from_dict(rest["probes"]),
         seed=rest["seed"],
+        identifiability=_identifiability_from_dict(rest.get("identifiability")),
+    )
+
+
+def _identifiability_from_dict(d: dict[str, Any] | None) -> Identifiability | None:
+    """The ``identifiability`` object of a saved fit (files of earlier versions: None)."""
+    if d is None:
+        return None
+    return Identifiability(
+        contraction={str(k): float(v) for k, v in d["contraction"].items()},
+        correlation_tau_F_tau_R=float(d["correlation_tau_F_tau_R"]),
+        messages=tuple(str(m) for m in d["messages"]),
     )

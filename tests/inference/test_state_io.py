@@ -7,6 +7,9 @@ import numpy as np
 from bayesmuscle.inference.state import load_state_result, save_state_result
 from tests.inference.helpers import small_state_result
 
+#: Stored draws are float32 (relative rounding 6e-8); 1e-6 allows that and no more.
+RTOL_FLOAT32 = 1e-6
+
 
 def test_saving_does_not_write_into_the_callers_idata(tmp_path):
     res = small_state_result()
@@ -16,7 +19,7 @@ def test_saving_does_not_write_into_the_callers_idata(tmp_path):
     back = load_state_result(tmp_path / "a.nc")
     assert "tap_estimates" in back.idata.posterior.attrs
     assert back.relaxed[0].source == "a.csv" and back.tensed[0].source == "b.csv"
-    np.testing.assert_array_equal(back.draws("Pi_T"), res.draws("Pi_T"))
+    np.testing.assert_allclose(back.draws("Pi_T"), res.draws("Pi_T"), rtol=RTOL_FLOAT32)
 
 
 def test_summary_is_a_table_of_the_summaries():

@@ -65,43 +65,13 @@ from scipy import stats  # noqa: E402
 
 from bayesmuscle.population import condition_summaries, population_effects  # noqa: E402
 from bayesmuscle.population.asymmetry import asymmetry  # noqa: E402
+from bayesmuscle.population.simulate import EXPORT_HEADER  # noqa: E402
+from bayesmuscle.population.simulate import TRUTH as COHORT_TRUTH  # noqa: E402
 from bayesmuscle.recording import read_device_export  # noqa: E402
 
-HEADER = [
-    "Measurement ID",
-    "Measurement time",
-    "Iteration",
-    "Subject ID",
-    "Subject",
-    "Gender",
-    "Height",
-    "Weight",
-    "BMI",
-    "Dominant side",
-    "Pattern",
-    "Object",
-    "Location",
-    "Position",
-    "Side",
-    "State",
-    "Frequency",
-    "Stiffness",
-    "Decrement",
-    "Relaxation",
-    "Creep",
-    "Taptime",
-    "Year",
-    "Month",
-    "Week",
-    "Weekday",
-    "Period",
-]
+HEADER = list(EXPORT_HEADER)
 #: quantity: (reference mean, reference sd, mu, tau, tap sd, export decimals)
-TRUTH = {
-    "F_hz": (14.0, 2.0, 6.5, 3.0, 0.3, 1),
-    "S_n_per_m": (300.0, 50.0, 300.0, 150.0, 10.0, 0),
-    "D": (1.3, 0.12, -0.25, 0.15, 0.05, 2),
-}
+TRUTH = {q: tuple(t) for q, t in COHORT_TRUTH.items()}
 #: Smallest loaded value simulated (heavier tails are redrawn; changes the mean < 0.1 %).
 FLOOR = {"F_hz": 3.0, "S_n_per_m": 50.0, "D": 0.3}
 SI_MEAN, SI_SD = -1.0, 4.0

@@ -94,21 +94,9 @@ def run(args: argparse.Namespace) -> int:
     from ..population.asymmetry import asymmetry
     from ..population.pairing import guess_pair_by
     from ..population.stored import stored_conditions, stored_pairs
-    from .population import _quantities, write_figures
+    from .population import _quantities, pairs_by_side, write_figures
 
-    side = args.pair_by == "side"
-    if side and (args.reference or args.loaded):
-        raise InputError(
-            "--pair-by side",
-            "pairs Left against Right; --reference/--loaded pair two conditions",
-            "leave out --reference and --loaded",
-        )
-    if not side and not (args.reference and args.loaded):
-        raise InputError(
-            "db population",
-            "needs the reference and the loaded condition (or --pair-by side)",
-            "give --reference and --loaded (e.g. --reference Prone --loaded Sit.)",
-        )
+    side = pairs_by_side(args, "db population")
     if args.covariates and (side or not args.info):
         raise InputError(
             "--covariates",

@@ -358,6 +358,29 @@ def _quantities(args: argparse.Namespace, *, pairs: bool, conditions=None) -> li
 # ---------------------------------------------------------------------------
 
 
+def pairs_by_side(args: argparse.Namespace, where: str) -> bool:
+    """Whether ``args`` pair Left against Right; refuses a pairing that is half given.
+
+    ``--pair-by side`` pairs the two sides of one condition, so it takes no
+    ``--reference``/``--loaded``; every other pairing needs both.
+    """
+    side = args.pair_by == "side"
+    if side and (args.reference or args.loaded):
+        raise InputError(
+            "--pair-by side",
+            "pairs Left against Right of the same condition; --reference/--loaded pair "
+            "two conditions",
+            "leave out --reference and --loaded, or pair by state or pattern",
+        )
+    if not side and not (args.reference and args.loaded):
+        raise InputError(
+            where,
+            "needs the reference and the loaded condition (or --pair-by side)",
+            "give --reference and --loaded (e.g. --reference Prone --loaded Sit.)",
+        )
+    return side
+
+
 def run_myoton(args: argparse.Namespace) -> int:
     """``bayesmuscle myoton EXPORT --population`` or ``--pair-by side``."""
     from ..export import analyze_export, shared_alpha_check
@@ -367,20 +390,7 @@ def run_myoton(args: argparse.Namespace) -> int:
     from ..recording import atomic_write_text, read_device_export
     from .myoton import _csv_paths, _stored_text, export_filter, print_notes
 
-    side = args.pair_by == "side"
-    if side and (args.reference or args.loaded):
-        raise InputError(
-            "--pair-by side",
-            "pairs Left against Right of the same condition; --reference/--loaded pair "
-            "two conditions",
-            "leave out --reference and --loaded, or pair by state or pattern with --population",
-        )
-    if not side and not (args.reference and args.loaded):
-        raise InputError(
-            "--population",
-            "needs the reference and the loaded condition",
-            "give --reference and --loaded (e.g. --reference Prone --loaded Sit.)",
-        )
+    side = pairs_by_side(args, "--population")
     if side and args.covariates:
         raise InputError("--covariates", "apply to --population effects", "leave out --covariates")
     check_outputs(args)

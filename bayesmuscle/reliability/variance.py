@@ -54,6 +54,16 @@ Prior
     occasions' population sd :math:`\sigma_o` (which only sets how much the
     :math:`b_j` shrink) has a half-normal prior with the data's sd as scale.
 
+Heavy tails (``robust=True``, the default)
+    Subjects or days with heavier tails than normal make the variance components
+    vary more from study to study than the normal model's posterior says, and its
+    intervals under-cover (by 6-8 points at Student-t 4 dof). The posterior of the
+    subjects' and the between-session log variances is therefore widened to the
+    sandwich covariance of the per-subject scores where that exceeds the model's
+    (never narrowed; :func:`_sandwich`). On normal data the widening is small
+    (median 2 %), so the normal coverage and the posterior means (the agreement with
+    pingouin) are kept; :attr:`VarianceComponents.inflation` reports it.
+
 Computation
     :math:`\mu`, :math:`a` and :math:`b` are integrated out exactly: the subjects'
     effects by the rank-one (Sherman-Morrison) form of each subject's covariance,
@@ -124,6 +134,10 @@ class VarianceComponents(NamedTuple):
     n_subjects, n_occasions, n_sessions : int
         Subjects and occasions with at least one session; sessions (cells).
     diagnostics : Diagnostics
+    inflation : float, default 1
+        Geometric mean of the factors by which the heavy-tail widening (module
+        docstring) scaled the posterior sds of the two log variances,
+        :math:`\sqrt{\det C}` (1: not widened).
     """
 
     sigma2_subject: NDArray[np.float64]
@@ -183,6 +197,7 @@ class VarianceComponents(NamedTuple):
             "n_occasions": self.n_occasions,
             "n_sessions": self.n_sessions,
             "within_var_mean": self.within_var_mean,
+            "heavy_tail_inflation": self.inflation,
             "diagnostics": self.diagnostics.to_dict(),
         }
 
@@ -554,6 +569,9 @@ def variance_components(
     within_var : array_like, optional
         Each session's own known variance (squared standard error of its mean),
         unit squared; default 0.
+    robust : bool, default True
+        Widen the posterior to the sandwich covariance under heavy tails (module
+        docstring); ``False``: the normal model's posterior as it is.
     method : {"auto", "importance", "mcmc"}, default "auto"
         ``"importance"``: Pareto-smoothed importance sampling from a multivariate t
         around the Laplace approximation (fast; diagnosed by Pareto k and the

@@ -164,3 +164,41 @@ def test_intervals_cover_the_truth(misspecified):
         for i, (name, t) in enumerate(zip(("icc_3_1", "sem", "icc"), truth, strict=True)):
             hits[i] += s[name].hdi_low <= t <= s[name].hdi_high
     assert (hits >= COVERAGE_MIN).all(), hits
+
+
+#: Heavy tails (Student-t, 3 dof, subjects and sessions): SEM intervals covered out of
+#: HEAVY_REPS by the widened posterior (at least HEAVY_MIN) and the gain over the
+#: normal model's (at least HEAVY_GAIN). Measured: 23 against 22 of 30 here, 32
+#: against 25 of 40 with another seed; the benchmark's 1000 intervals are the
+#: precise figure.
+HEAVY_REPS, HEAVY_MIN, HEAVY_GAIN = 30, 22, 1
+#: Median widening of the posterior sds on normal data (measured 1.02) and on
+#: heavy-tailed data (measured 1.16).
+NORMAL_INFLATION_MAX, HEAVY_INFLATION_MIN = 1.08, 1.08
+
+
+def test_heavy_tails_widen_the_intervals_and_normal_data_keep_them():
+    n, k, sd_s, sd_e = 20, 2, 1.5, 0.5
+    subj, occ = np.repeat(np.arange(n), k), np.tile(np.arange(k), n)
+    rng = np.random.default_rng(7)
+    normal = []
+    for rep in range(10):
+        y = rng.normal(0, sd_s, n)[:, None] + rng.normal(0, sd_e, (n, k)) + rng.normal(0, 0.2, k)
+        normal.append(variance_components(y.ravel(), subj, occ, rng=rep).inflation)
+    assert np.median(normal) <= NORMAL_INFLATION_MAX
+    hits = {True: 0, False: 0}
+    heavy = []
+    scale = 1 / np.sqrt(3.0)  # t with 3 dof has variance 3
+    for rep in range(HEAVY_REPS):
+        a = rng.standard_t(3, n) * sd_s * scale
+        e = rng.standard_t(3, (n, k)) * sd_e * scale
+        y = (a[:, None] + e + rng.normal(0, 0.2, k)).ravel()
+        for robust in (True, False):
+            vc = variance_components(y, subj, occ, robust=robust, rng=rep)
+            s = vc.summaries()["sem"]
+            hits[robust] += s.hdi_low <= sd_e <= s.hdi_high
+            if robust:
+                heavy.append(vc.inflation)
+    assert np.median(heavy) >= HEAVY_INFLATION_MIN
+    assert hits[True] >= HEAVY_MIN, hits
+    assert hits[True] >= hits[False] + HEAVY_GAIN, hits

@@ -12,7 +12,13 @@ Subcommands (see :mod:`bayesmuscle.store` for the store itself)::
     bayesmuscle db compare --db PATH --subject S --muscle M [--side L|R] --from A --to B
         [--threshold 0.1] [--quantity F_hz|S_n_per_m|D|R_ms|C|Pi_T|Pi_d|both] [--model M]
         [--source taps|device] [--mdc95 X] [--no-calibration] [--seed N] [--json]
+    bayesmuscle db trend --db PATH --subject S --muscle M [--side L|R] [--quantity Q]
+        [--load LOAD.csv] [--tolerance 0.02] [--json] [--plot OUT.png]
     bayesmuscle db check --db PATH [--json]
+    bayesmuscle db population --db PATH (--reference R --loaded L | --pair-by side)
+        [--subject S...] [--quantities Q...] [--covariates NAME... --info EXPORT.csv]
+        [--tails normal|student] [--band PERCENT] [--plot OUT.png] [--figures DIR]
+        [--seed N] [--json]
 
 ``add`` stores the taps and analyses all relaxed and tensed taps of the session and
 muscle; with fewer than 2 taps of a state (e.g. relaxed only) the taps are stored,
@@ -123,7 +129,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     _register_export(dbsub)
     _register_compare(dbsub)
     _register_fatigue(dbsub)
+    from .db_trend import register as _register_trend
+
+    _register_trend(dbsub)
     _register_check(dbsub)
+    from . import db_population  # population effects from the store
+
+    db_population.register(dbsub)
 
 
 def _add_db(p: argparse.ArgumentParser) -> None:

@@ -9,7 +9,7 @@ Window
     window, :math:`t_k = k\,\Delta`, ``k = 0 .. N-1``, :math:`\Delta = 1/f_s`
     (amplitudes and phase refer to that instant).
 
-Model (``PHYSICS.md`` sections 1 and 5)
+Model (``docs/physics.md`` sections 1 and 5)
     .. math::
 
         y_k = e^{-\alpha t_k}\,\bigl(b_1\cos\omega t_k + b_2 \sin\omega t_k\bigr)
@@ -71,7 +71,7 @@ Fast evaluation
 
 Priors on :math:`(\beta, f)` (:class:`TapPrior`)
     Independent, on the physiological box: ``beta`` in [0.1, 3] (relaxed muscle
-    has 1-1.6, contraction lowers it; ``PHYSICS.md`` section 4) and ``f_hz`` in
+    has 1-1.6, contraction lowers it; ``docs/physics.md`` section 4) and ``f_hz`` in
     [6, 60] Hz (the frequencies the analyses admit, :data:`~bayesmuscle.recording.
     MIN_FREQUENCY_HZ` to :data:`~bayesmuscle.recording.MAX_FREQUENCY_HZ`; devices
     report 12-40 Hz). Default shape log-uniform, :math:`p(\beta, f) \propto
@@ -133,6 +133,7 @@ from ..bounds import crb_damped_sinusoid
 from ..device import DEFAULT_PROBE_MASS_KG, DeviceParameters, device_parameters
 from ..errors import InputError
 from ..recording import Recording
+from ..vocabulary import summary_frame
 from .sampling import (
     Diagnostics,
     MCMCResult,
@@ -478,8 +479,8 @@ def _laplace_cov(theta: NDArray, data: TapData) -> NDArray[np.float64]:
     sd) mapped to ``(ln beta, ln f)`` with the Jacobian
     ``[[1/alpha, -1/omega], [0, 1/omega]]``.
     """
-    a, w = _params(np.asarray(theta, dtype=float))
-    a, w = float(a), float(w)
+    a_, w_ = _params(np.asarray(theta, dtype=float))
+    a, w = float(a_), float(w_)
     cond = tap_conditional(a, w, data)
     b1, b2, _ = cond.coef
     sigma = math.sqrt(max(float(cond.rss), 1e-300) / cond.dof)
@@ -626,6 +627,11 @@ EXTRA_VARIABLES = (
 _ONE_MODE = TapModel().descriptor
 
 
+#: Keys of the ``device`` and ``diagnostics`` objects of ``bayesmuscle taps --json``.
+_TAP_DEVICE_KEYS = ("F_hz", "D", "S_n_per_m", "R_ms", "C")
+_TAP_DIAGNOSTIC_KEYS = ("ess_bulk_min", "rhat_max", "converged")
+
+
 class TapResult(NamedTuple):
     """The posterior of one tap.
 
@@ -691,20 +697,31 @@ class TapResult(NamedTuple):
         post = self.idata.posterior
         return {k: summarize(np.asarray(post[k])) for k in EXTRA_VARIABLES if k in post}
 
+    def summary(self):
+        """The posterior summaries as a table (:func:`~bayesmuscle.vocabulary.summary_frame`).
+
+        Returns
+        -------
+        pandas.DataFrame
+            Rows ``beta``, ``n`` (dimensionless), ``f_hz`` [Hz], ``omega_n_rad_s``
+            [rad/s], ``alpha_per_s`` [1/s] and the further coordinates of the tap
+            model (:meth:`extra`); columns ``mean``, ``sd``, ``hdi95_low``,
+            ``hdi95_high``.
+        """
+        names = ("beta", "n", "f_hz", "omega_n_rad_s", "alpha_per_s")
+        return summary_frame({n: getattr(self, n) for n in names} | self.extra())
+
     def to_dict(self) -> dict[str, Any]:
         """The CLI's JSON object (without ``file``): device, SUMMARYs, diagnostics, model, QC."""
-        keys = ("F_hz", "D", "S_n_per_m", "R_ms", "C")
-        dev = self.device._asdict() if self.device is not None else {}
+        # the objects' own JSON, cut to the keys of the tap contract
+        dev = self.device.to_dict() if self.device is not None else {}
+        diag = self.diagnostics.to_dict()
         out: dict[str, Any] = {
-            "device": {k: dev.get(k) for k in keys},
+            "device": {k: dev.get(k) for k in _TAP_DEVICE_KEYS},
             "beta": self.beta.to_dict(),
             "n": self.n.to_dict(),
             "f_hz": self.f_hz.to_dict(),
-            "diagnostics": {
-                "ess_bulk_min": self.diagnostics.ess_bulk_min,
-                "rhat_max": self.diagnostics.rhat_max,
-                "converged": bool(self.diagnostics.converged),
-            },
+            "diagnostics": {k: diag[k] for k in _TAP_DIAGNOSTIC_KEYS},
             "tap_model": self.tap_model,
             "posterior_method": {
                 "method": self.method,

@@ -179,6 +179,7 @@ HEAVY_REPS, HEAVY_MIN, HEAVY_GAIN = 30, 22, 1
 NORMAL_INFLATION_MAX, HEAVY_INFLATION_MIN = 1.08, 1.08
 
 
+@pytest.mark.slow
 def test_heavy_tails_widen_the_intervals_and_normal_data_keep_them():
     n, k, sd_s, sd_e = 20, 2, 1.5, 0.5
     subj, occ = np.repeat(np.arange(n), k), np.tile(np.arange(k), n)

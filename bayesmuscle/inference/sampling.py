@@ -1005,7 +1005,10 @@ def to_inference_data(
         out = {}
         for k, v in (group or {}).items():
             x = fold_walkers(v, G, W)
-            out[k] = x.astype(np.float32) if x.dtype == np.float64 else x
+            if x.dtype == np.float64:
+                with np.errstate(over="ignore"):  # beyond float32's 3.4e38: inf
+                    x = x.astype(np.float32)
+            out[k] = x
         return out
 
     if transform is None:
@@ -1124,7 +1127,10 @@ def compact_inference_data(idata, *, predictive: bool = False, max_draws: int = 
 
 
 def _as_float32(v):
-    return v.astype(np.float32) if v.dtype == np.float64 else v
+    if v.dtype != np.float64:
+        return v
+    with np.errstate(over="ignore"):  # beyond float32's 3.4e38: inf
+        return v.astype(np.float32)
 
 
 def save_netcdf(

@@ -4,15 +4,20 @@ from __future__ import annotations
 
 import os
 
-import matplotlib
-import pytest
+# one BLAS thread, set before NumPy loads OpenBLAS (matplotlib imports NumPy): the
+# package's matrices are tiny, and BLAS threads on a busy machine cost 10-50 x the
+# arithmetic; notebook kernels and worker processes inherit it
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import matplotlib  # noqa: E402
+import pytest  # noqa: E402
 
 matplotlib.use("Agg")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from bayesmuscle.model import ModeParameters
-from bayesmuscle.recording import write_tap_csv
-from bayesmuscle.simulate import simulate_tap
+from bayesmuscle.model import ModeParameters  # noqa: E402
+from bayesmuscle.recording import write_tap_csv  # noqa: E402
+from bayesmuscle.simulate import simulate_tap  # noqa: E402
 
 
 @pytest.fixture

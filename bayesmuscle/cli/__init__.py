@@ -130,6 +130,20 @@ def _report(command: str, exc: InputError, as_json: bool) -> None:
         _print_json_error(exc.source, exc.problem, exc.fix)
 
 
+def _single_threaded_blas() -> None:
+    """One BLAS/OpenMP thread in this process and its children, unless the user set one.
+
+    bayesmuscle's matrices are tiny (a tap's normal equations, 5 x 5 covariances):
+    OpenBLAS's threads only add synchronisation, which on a busy machine costs 10-50
+    times the arithmetic. ``OPENBLAS_NUM_THREADS`` (or ``OMP_NUM_THREADS``) set by the
+    user is kept.
+    """
+    from .._parallel import BLAS_THREAD_VARIABLES, limit_threads
+
+    if not any(os.environ.get(v) for v in BLAS_THREAD_VARIABLES):
+        limit_threads()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status (also used by ``sys.exit``).
 
@@ -150,6 +164,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             from ._common import check_seed
 
             check_seed(args)
+            _single_threaded_blas()  # here: --help never pays for it
             return int(args.func(args) or 0)
         except InputError as exc:
             _report(command, exc, as_json)

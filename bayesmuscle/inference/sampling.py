@@ -1052,9 +1052,9 @@ def to_inference_data(
             groups[name] = _dataset(
                 fold(group), dims_, coords_, sampled=True, units=units, attrs=stamp
             )
-    for name, group in (("observed_data", observed_data), ("constant_data", constant_data)):
-        if group:
-            groups[name] = _dataset(group, dims_, coords_, sampled=False, units=units, attrs=stamp)
+    for name, data in (("observed_data", observed_data), ("constant_data", constant_data)):
+        if data:
+            groups[name] = _dataset(data, dims_, coords_, sampled=False, units=units, attrs=stamp)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
         return az.InferenceData(**groups)

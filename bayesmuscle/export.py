@@ -43,7 +43,7 @@ What is left out
     that matches no pair at all is an error naming the closest names in the file;
     so is an analysis with nothing left to analyse.
 
-Assumptions (PHYSICS.md section 4)
+Assumptions (docs/physics.md section 4)
     D is the one-period logarithmic decrement ``ln(a_1/a_3)`` (the paper's beta);
     F is the damped frequency of the free oscillation. The only per-tap uncertainty
     is the export's rounding (D to 0.01, F to 0.1 Hz); the rest of the device's
@@ -64,7 +64,7 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 
 from ._parallel import local_pool
-from ._random import RNGLike, as_generator, labelled_seed
+from ._random import RNGLike, as_generator, base_seed, labelled_seed
 from .errors import InputError
 from .inference.sampling import SamplerConfig, Summary, summarize
 from .inference.state import (
@@ -79,6 +79,7 @@ from .inference.state import (
 from .model import complexes_from_decrements
 from .recording import read_device_export
 from .reliability.session import DEVICE_QUANTITIES, SessionValue, session_value
+from .vocabulary import flatten_summaries
 
 __all__ = [
     "CONDITION_KEYS",
@@ -109,7 +110,6 @@ CONDITION_KEYS = (
 SITE_KEYS = ("subject", "object", "location", "side")
 #: Taps a condition needs (the tap scatter is estimated).
 MIN_TAPS = 2
-_SUMMARY_COLS = ("mean", "sd", "hdi95_low", "hdi95_high")
 #: Device quantities whose loaded-minus-reference difference a pair reports.
 _PAIR_DELTAS = ("F_hz", "S_n_per_m")
 #: Posterior draws behind a pair's ``delta_*`` summaries and probabilities.
@@ -223,7 +223,7 @@ def assign_multiscans(df):
     its = df["iteration"].tolist() if "iteration" in df else [None] * len(df)
     count: dict[tuple, int] = defaultdict(int)
     out = np.zeros(len(df), dtype=int)
-    prev, seen = None, set()
+    prev, seen = None, set[Any]()
     for i in order:
         key, it = keys[i], its[i]
         repeated = it is not None and it == it and it in seen  # NaN != NaN
@@ -261,7 +261,8 @@ def _match_pairs(df, pair_by, reference, loaded):
     loose = defaultdict(list)  # the key without its measurement id -> keys
     for k in keys:
         loose[(*k[:mid], *k[mid + 1 :])].append(k)
-    pairs, unmatched = [], []
+    pairs: list[tuple[Any, Any]] = []
+    unmatched: list[Any] = []
     for key in keys:
         value = key[idx]
         if pair_by == "state":
@@ -273,13 +274,14 @@ def _match_pairs(df, pair_by, reference, loaded):
                 continue
             partner_value = value.replace(reference, loaded)
         partner = (*key[:idx], partner_value, *key[idx + 1 :])
+        found: tuple[Any, ...] | None = partner
         if partner not in keyset:
             near = loose.get((*partner[:mid], *partner[mid + 1 :]), [])
-            partner = near[0] if len(near) == 1 else None
-        if partner is None:
+            found = near[0] if len(near) == 1 else None
+        if found is None:
             unmatched.append(key)
         else:
-            pairs.append((key, partner))
+            pairs.append((key, found))
     return pairs, unmatched
 
 
@@ -511,7 +513,7 @@ def analyze_export(
 
     # one seed per fit from the base seed and the fit's names: a pair's numbers do not
     # depend on which other conditions were selected
-    base = int(as_generator(rng).integers(2**62)) if not isinstance(rng, int) else rng
+    base = base_seed(rng)
     # the export's bar is the progress: the fits' own sampler bars are off
     config = dataclasses.replace(config or STATE_SAMPLER_CONFIG, progress=False)
     jobs_p = [
@@ -530,7 +532,7 @@ def analyze_export(
                 ref, load, res, groups, device, labelled_seed(base, "device pair", *ref, *load)
             )
         )
-        for key, (b, f) in ((ref, ("beta_0", "f_0")), (load, ("beta", "f"))):
+        for key, (b, f) in ((ref, ("beta_0", "f0_hz")), (load, ("beta", "f_hz"))):
             if key not in results:
                 results[key] = res
                 cond_rows.append(
@@ -539,7 +541,7 @@ def analyze_export(
     for key, res in zip(singles_, res_s, strict=True):
         results[key] = res
         cond_rows.append(
-            _condition_row(key, groups[key], res, "beta_0", "f_0", False, device[key])
+            _condition_row(key, groups[key], res, "beta_0", "f0_hz", False, device[key])
         )
     if not fit:
         cond_rows = [_condition_row(k, groups[k], None, "", "", False, device[k]) for k in device]
@@ -701,7 +703,7 @@ def shared_alpha_check(pairs) -> dict[str, Any]:
 
 def _summary_cols(prefix: str, s: Summary) -> dict[str, float]:
     """``{prefix}_mean``, ``_sd``, ``_hdi95_low``, ``_hdi95_high`` of a summary."""
-    return dict(zip([f"{prefix}_{c}" for c in _SUMMARY_COLS], s, strict=True))
+    return flatten_summaries({prefix: s}, (prefix,), missing=math.nan)  # type: ignore[return-value]
 
 
 _NAN_SUMMARY = Summary(math.nan, math.nan, math.nan, math.nan)

@@ -40,7 +40,7 @@ def s04(export_df):
 def test_pairs_by_pattern_on_the_bundled_export(export_df):
     pairs = find_pairs(export_df, "pattern", "Prone", "Sit.")
     first_visit = [p for p in pairs if "(3)" not in p[0][5]]
-    assert len(first_visit) == 108  # 27 subjects x 2 sides x 2 levels (the count)
+    assert len(first_visit) == 108  # 27 subjects x 2 sides x 2 levels (the bundled export's count)
     for ref, load in pairs:
         assert ref[:4] == load[:4]
         assert load[5] == ref[5].replace("Prone", "Sit.")
@@ -186,6 +186,14 @@ def test_the_later_visit_is_its_own_condition(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert [c["date"] for c in out["conditions"]] == ["2026-03-23"]
     assert {"conditions", "pairs", "shared_alpha", "model", "dropped", "notes"} <= set(out)
+
+
+def test_a_numpy_integer_seed_gives_the_numbers_of_the_same_int(tmp_path):
+    rows = _taps(1, "16/03/2026", "S01", 15.0, n=4)
+    path = _csv(tmp_path, rows)
+    a = analyze_export(path, config=QUICK, rng=0).conditions
+    b = analyze_export(path, config=QUICK, rng=np.int64(0)).conditions
+    assert a.equals(b)
 
 
 def test_device_quantities_have_the_closed_form_posterior(tmp_path):

@@ -1,18 +1,17 @@
 """Probes recorded as tap files: the MANIFEST.csv and each probe's ``Pi_T`` posterior.
 
 Why a module of its own: a fatigue protocol recorded as taps is a file format
-(:func:`read_manifest`, :class:`ProbeManifest`), a simulator that writes it
+(:func:`read_probe_manifest`, :class:`ProbeManifest`), a simulator that writes it
 (:func:`simulate_probe_manifest`) and one muscle-state run per probe
 (:func:`probe_posteriors`, giving :class:`ProbePosteriors`). The fatigue fit
 (:mod:`~bayesmuscle.fatigue.posterior`) takes the result as its likelihood; it is
 joined end to end by :func:`~bayesmuscle.fatigue.posterior.fit_protocol_manifest`.
 
-See :func:`read_manifest` for the ``MANIFEST.csv`` format.
+See :func:`read_probe_manifest` for the ``MANIFEST.csv`` format.
 """
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
 import math
@@ -24,28 +23,31 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._io import read_table
 from .._random import RNGLike, as_generator
 from ..errors import InputError
 from ..inference.sampling import Diagnostics, SamplerConfig
 from ..recording import (
     DEFAULT_TAP_DURATION_S,
     atomic_write_text,
-    data_lines,
     parse_float,
     read_tap_csv,
-    read_text,
     write_tap_csv,
 )
+from ..vocabulary import PROBE_MANIFEST_STATES as _PROBE_MANIFEST_STATES
 from .capacity import FatigueCurves, simulate_capacity
 from .series import ProbeSeries
 
 __all__ = [
     "MANIFEST_COLUMNS",
     "MANIFEST_STATES",
+    "PROBE_MANIFEST_COLUMNS",
+    "PROBE_MANIFEST_STATES",
     "ProbeManifest",
     "ProbePosteriors",
     "probe_posteriors",
     "read_manifest",
+    "read_probe_manifest",
     "simulate_probe_manifest",
 ]
 
@@ -113,14 +115,19 @@ class ProbePosteriors:
 # ---------------------------------------------------------------------------
 
 #: Required columns of MANIFEST.csv (any order); ``activation`` is optional.
-MANIFEST_COLUMNS: tuple[str, ...] = ("time_s", "state", "file")
+PROBE_MANIFEST_COLUMNS: tuple[str, ...] = ("time_s", "state", "file")
+#: The former name of :data:`PROBE_MANIFEST_COLUMNS` (a batch's manifest has
+#: :data:`bayesmuscle.batch.BATCH_MANIFEST_COLUMNS`).
+MANIFEST_COLUMNS = PROBE_MANIFEST_COLUMNS
 #: Allowed values of the ``state`` column.
-MANIFEST_STATES: tuple[str, ...] = ("relaxed", "probe")
+PROBE_MANIFEST_STATES: tuple[str, ...] = _PROBE_MANIFEST_STATES
+#: The former name of :data:`PROBE_MANIFEST_STATES`.
+MANIFEST_STATES = PROBE_MANIFEST_STATES
 
 
 @dataclass(frozen=True, eq=False)
 class ProbeManifest:
-    """A fatigue protocol recorded as tap files (from :func:`read_manifest`).
+    """A fatigue protocol recorded as tap files (from :func:`read_probe_manifest`).
 
     Parameters
     ----------
@@ -154,7 +161,7 @@ class ProbeManifest:
         return len(self.probe_files)
 
 
-def read_manifest(path: str | os.PathLike[str]) -> ProbeManifest:
+def read_probe_manifest(path: str | os.PathLike[str]) -> ProbeManifest:
     """Read a MANIFEST.csv: a fatigue protocol given as tap recordings at known times.
 
     Format: comma-separated, header with the columns ``time_s``, ``state``, ``file``
@@ -206,18 +213,17 @@ def read_manifest(path: str | os.PathLike[str]) -> ProbeManifest:
     """
     where = str(path)
     folder = Path(path).parent
-    text = read_text(path, "a MANIFEST.csv of tap files")
-    lines = data_lines(text)
-    if not lines:
+    table = read_table(path, "a MANIFEST.csv of tap files")
+    if not table.header_line:
         raise InputError(
             where,
             "the file is empty (only comments or blank lines)",
             "give a MANIFEST.csv with header time_s,state,file[,activation]",
         )
-    head_no, head = lines[0]
-    header = [h.strip().strip('"').lower() for h in next(csv.reader([head]))]
-    allowed = (*MANIFEST_COLUMNS, "activation")
-    missing = [c for c in MANIFEST_COLUMNS if c not in header]
+    head_no = table.header_line
+    header = [h.strip().strip('"').lower() for h in table.header]
+    allowed = (*PROBE_MANIFEST_COLUMNS, "activation")
+    missing = [c for c in PROBE_MANIFEST_COLUMNS if c not in header]
     unknown = [h for h in header if h not in allowed]
     dupes = sorted({h for h in header if header.count(h) > 1})
     if missing or unknown or dupes:
@@ -235,15 +241,14 @@ def read_manifest(path: str | os.PathLike[str]) -> ProbeManifest:
         )
     col = {h: i for i, h in enumerate(header)}
     has_u = "activation" in col
-    rows = lines[1:]
-    if not rows:
+    if not table.rows:
         raise InputError(where, "the file has a header but no rows", "list the tap files")
     relaxed: list[Path] = []
     groups: list[tuple[float, float | None, list[Path], int]] = []  # time, u, files, line
     seen: dict[Path, int] = {}
     last_t = -math.inf
-    for lineno, line in rows:
-        cells = [c.strip() for c in next(csv.reader([line]))]
+    for lineno, raw in table.rows:
+        cells = [c.strip() for c in raw]
         if len(cells) != len(header):
             raise InputError(
                 f"{where} line {lineno}",
@@ -259,11 +264,11 @@ def read_manifest(path: str | os.PathLike[str]) -> ProbeManifest:
             )
         last_t = t
         state = cells[col["state"]].lower()
-        if state not in MANIFEST_STATES:
+        if state not in PROBE_MANIFEST_STATES:
             raise InputError(
                 f"{where} line {lineno}",
                 f"unknown state {cells[col['state']]!r}",
-                f"use one of {', '.join(MANIFEST_STATES)}",
+                f"use one of {', '.join(PROBE_MANIFEST_STATES)}",
             )
         name = cells[col["file"]]
         if not name:
@@ -338,6 +343,11 @@ def read_manifest(path: str | os.PathLike[str]) -> ProbeManifest:
     )
 
 
+#: The former name of :func:`read_probe_manifest` (a batch's manifest is read by
+#: :func:`bayesmuscle.batch.read_batch_manifest`).
+read_manifest = read_probe_manifest
+
+
 def probe_posteriors(
     manifest: ProbeManifest,
     *,
@@ -377,7 +387,7 @@ def probe_posteriors(
     Parameters
     ----------
     manifest : ProbeManifest
-        From :func:`read_manifest`.
+        From :func:`read_probe_manifest`.
     model : {"joint", "shared", "decrement"}, default "joint"
         Muscle-state model.
     state_config : SamplerConfig, optional
@@ -432,7 +442,11 @@ def probe_posteriors(
     resid = np.maximum(var - np.diag(sigma), 0.01 * var)
     sigma[np.diag_indices_from(sigma)] = np.diag(sigma) + resid
     series = ProbeSeries(
-        manifest.probe_time_s, manifest.activation, pi_mean, pi_sd, source=manifest.source
+        manifest.probe_time_s,
+        manifest.activation,
+        np.array(pi_mean),
+        np.array(pi_sd),
+        source=manifest.source,
     )
     return ProbePosteriors(series, np.array(z_mean), sigma, tuple(rejected), tuple(diags))
 

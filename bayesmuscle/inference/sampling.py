@@ -1044,17 +1044,22 @@ def to_inference_data(
             fold(sample_stats), dims_, coords_, sampled=True, units=units, attrs=stamp
         ),
     }
-    for name, group in (
+    sampled_groups: tuple[tuple[str, Mapping[str, Any] | None], ...] = (
         ("log_likelihood", log_likelihood),
         ("posterior_predictive", posterior_predictive),
-    ):
+    )
+    for name, group in sampled_groups:
         if group:
             groups[name] = _dataset(
                 fold(group), dims_, coords_, sampled=True, units=units, attrs=stamp
             )
-    for name, data in (("observed_data", observed_data), ("constant_data", constant_data)):
-        if data:
-            groups[name] = _dataset(data, dims_, coords_, sampled=False, units=units, attrs=stamp)
+    data_groups: tuple[tuple[str, Mapping[str, Any] | None], ...] = (
+        ("observed_data", observed_data),
+        ("constant_data", constant_data),
+    )
+    for name, group in data_groups:
+        if group:
+            groups[name] = _dataset(group, dims_, coords_, sampled=False, units=units, attrs=stamp)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
         return az.InferenceData(**groups)
@@ -1461,13 +1466,10 @@ def laplace(
             gr = (v[1 : d + 1] - v[d + 1 :]) / (2 * h)
             return -float(v[0]), -np.where(np.isfinite(gr), gr, 0.0)
 
-        box = list(
-            zip(
-                np.where(np.isfinite(lo_in), lo_in, None),
-                np.where(np.isfinite(hi_in), hi_in, None),
-                strict=True,
-            )
-        )
+        box = [
+            (float(a) if np.isfinite(a) else None, float(b) if np.isfinite(b) else None)
+            for a, b in zip(lo_in, hi_in, strict=True)
+        ]
         res = minimize(
             neg,
             x,

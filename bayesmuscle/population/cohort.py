@@ -33,7 +33,7 @@ from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
-from .._random import RNGLike, as_generator, labelled_seed
+from .._random import RNGLike, as_generator, base_seed, labelled_seed
 from ..errors import InputError
 from ..inference.sampling import Summary, summarize
 from .hierarchical import (
@@ -43,6 +43,7 @@ from .hierarchical import (
     classical_one_sample,
     fit_population,
 )
+from .pairing import pairing_error
 from .quantities import CONDITION_QUANTITIES, PAIR_QUANTITIES, posterior_columns, quantity
 
 __all__ = [
@@ -51,6 +52,7 @@ __all__ = [
     "GROUP_KEYS",
     "PopulationEffects",
     "PopulationRow",
+    "condition_levels",
     "condition_summaries",
     "population_effects",
     "side_letter",
@@ -207,8 +209,20 @@ class PopulationRow(NamedTuple):
     checks: dict
 
     def ratio_summary(self) -> Summary | None:
-        """Population ratio loaded/reference, ``exp`` of the mean log ratio (95 % HDI)."""
-        return None if self.log_ratio is None else summarize(np.exp(self.log_ratio.mean))
+        r"""Population ratio loaded/reference: the geometric-mean ratio :math:`e^{\mu}`.
+
+        :math:`\mu` is the population mean log ratio. Summarised on the log scale and
+        transformed back, so that a few subjects (whose :math:`\mu` has heavy
+        :math:`t_{n-2}` tails, where :math:`E[e^{\mu}]` does not exist) still give
+        sensible numbers: ``mean`` :math:`e^{E[\mu]}` (the posterior median for a
+        symmetric posterior of :math:`\mu`), ``sd`` :math:`e^{E[\mu]} \mathrm{sd}(\mu)`
+        (delta method), the interval :math:`e^{\mathrm{HDI}_{95}(\mu)}`.
+        """
+        if self.log_ratio is None:
+            return None
+        s = summarize(self.log_ratio.mean)
+        center = math.exp(s.mean)
+        return Summary(center, center * s.sd, math.exp(s.hdi_low), math.exp(s.hdi_high))
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON row of the ``"population"`` list."""
@@ -330,7 +344,7 @@ def _condition_pairs(conditions, pair_by, reference, loaded):
 
 def _pair_quantity_rows(pairs):
     """``(group key, subject, date, row)`` of a pairs table (``ExportAnalysis.pairs``)."""
-    out = []
+    out: list[tuple[Any, ...]] = []
     if pairs is None or len(pairs) == 0:
         return out
     for _, r in pairs.iterrows():
@@ -405,7 +419,9 @@ def _covariates(info, subjects, names, side):
     if info is None:
         return subjects, {}, ["covariates need the export's subject columns; none used"]
     sub = info.reindex(subjects)
-    values, notes, excluded = {}, [], {}
+    values: dict[str, Any] = {}
+    notes: list[str] = []
+    excluded: dict[str, Any] = {}
     for name in names:
         v, reasons = _covariate_values(sub, name, side)
         if v is None:
@@ -536,14 +552,17 @@ def population_effects(
     cond_q = [q for q in quantities if quantity(q).kind == "condition"]
     pair_q = [q for q in quantities if quantity(q).kind == "pair"]
     if cond_q:
-        for key, subject, _, r, lo in _condition_pairs(conditions, pair_by, reference, loaded):
+        matched = _condition_pairs(conditions, pair_by, reference, loaded)
+        if not matched:
+            raise pairing_error(conditions, pair_by, reference, loaded)
+        for key, subject, _, r, lo in matched:
             for q in cond_q:
                 add(key, subject, q, r, lo)
     if pair_q:
         for key, subject, _, r in sorted(_pair_quantity_rows(pairs), key=lambda t: t[2]):
             for q in pair_q:
                 add(key, subject, q, r, r)
-    base = int(as_generator(rng).integers(2**62)) if not isinstance(rng, int) else rng
+    base = base_seed(rng)
     rows, skipped = [], []
     for (key, q), rec in sorted(
         records.items(), key=lambda kv: (kv[0][0], quantities.index(kv[0][1]))
@@ -625,3 +644,62 @@ def population_effects(
             )
         )
     return PopulationEffects(tuple(rows), tuple(skipped))
+
+
+def condition_levels(conditions, row: PopulationRow, rng: RNGLike = 0) -> dict[str, np.ndarray]:
+    """Posterior draws of the population mean of each condition of a row.
+
+    The reference and the loaded condition of the row's site pair, each over the
+    row's subjects (their first date): the same hierarchical model
+    (:func:`~bayesmuscle.population.hierarchical.fit_population`) of the subjects'
+    condition values, fed by each value's posterior mean and sd. For the densities
+    of :func:`~bayesmuscle.population.figures.plot_condition_densities`.
+
+    Parameters
+    ----------
+    conditions : pandas.DataFrame
+        As for :func:`population_effects`.
+    row : PopulationRow
+        A row of a condition quantity.
+    rng : numpy.random.Generator, int or None
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        ``{condition label: draws}``, reference first; empty for a pair quantity or
+        too few subjects.
+    """
+    q = row.quantity
+    if quantity(q).kind != "condition":
+        return {}
+    mean_col, sd_col = posterior_columns(q)
+    df = conditions.copy()
+    for col in ("object", "location", "side", "state", "pattern", "subject"):
+        df[col] = df[col].fillna("").astype(str) if col in df else ""
+    if DATE_COLUMN not in df:
+        df[DATE_COLUMN] = ""
+    df[DATE_COLUMN] = df[DATE_COLUMN].fillna("").astype(str)
+    k = row.keys
+    site = (
+        (df["object"] == k["object"])
+        & (df["location"] == k["location"])
+        & (df["side"] == k["side"])
+    )
+    gen = as_generator(rng)
+    out: dict[str, np.ndarray] = {}
+    subjects = set(row.change.subjects)
+    for which in ("reference", "loaded"):
+        state, pattern = k[f"{which}_state"], k[f"{which}_pattern"]
+        part = df[site & (df["state"] == state) & (df["pattern"] == pattern)]
+        part = part[part["subject"].isin(subjects)].sort_values(DATE_COLUMN)
+        part = part.drop_duplicates("subject")
+        y = part[mean_col].to_numpy(dtype=float)
+        s = part[sd_col].to_numpy(dtype=float)
+        ok = np.isfinite(y) & np.isfinite(s)
+        if ok.sum() < MIN_SUBJECTS:
+            return {}
+        fit = fit_population(
+            y[ok], s[ok], subjects=list(part["subject"][ok]), n_draws=4000, rng=gen
+        )
+        out[pattern or state] = np.asarray(fit.mean)
+    return out

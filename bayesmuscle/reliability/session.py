@@ -2,7 +2,7 @@ r"""One session's value of a device quantity (F, S, D, R, C) and its uncertainty
 
 A device export gives, per tap, the frequency ``F_hz`` [Hz], stiffness
 ``S_n_per_m`` [N/m], decrement ``D``, relaxation time ``R_ms`` [ms] and creep ``C``
-(PHYSICS.md section 4). A *session value* is what one condition (subject, site,
+(docs/physics.md section 4). A *session value* is what one condition (subject, site,
 date) says about one of them: the mean of its taps, their sd and CV, and the
 posterior of the condition's true mean.
 
@@ -91,6 +91,18 @@ class SessionValue(NamedTuple):
     def within_var(self) -> float:
         """Unbiased estimate of the session mean's sampling variance, :math:`s_w^2/n`."""
         return self.scale**2
+
+    @property
+    def posterior_var(self) -> float:
+        r"""Variance of the Student-t posterior of the true mean, :math:`s^2\nu/(\nu - 2)`.
+
+        What a comparison of two sessions adds for each (the variance of
+        :meth:`draws`); :attr:`within_var` where :math:`\nu \le 2` (no finite
+        variance).
+        """
+        if self.dof > 2:
+            return self.scale**2 * self.dof / (self.dof - 2.0)
+        return self.within_var
 
     @property
     def posterior(self) -> Summary:

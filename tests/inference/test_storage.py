@@ -66,7 +66,7 @@ def test_a_stored_state_analysis_is_small(stored):
         assert "posterior_predictive" not in idata.groups()
         assert "posterior_predictive" in res.idata.groups()  # in memory, for plot_ppc
         assert "acceptance_rate" not in idata.sample_stats
-        assert post["f_0"].attrs["units"] == "Hz"
+        assert post["f0_hz"].attrs["units"] == "Hz"
 
 
 def test_summaries_and_loo_survive_storage(stored):

@@ -1091,9 +1091,6 @@ def _version() -> str:
     return __version__
 
 
-#: Groups whose draws are stored as float32 (7 significant digits, far below the
-#: Monte Carlo error of any summary).
-_FLOAT32_GROUPS = ("posterior", "log_likelihood", "posterior_predictive", "sample_stats")
 _ZLIB = {"zlib": True, "complevel": 4, "shuffle": True}
 #: Smaller arrays are stored as they are (a compressed array needs a chunk index).
 _COMPRESS_MIN_BYTES = 1024
@@ -1104,8 +1101,9 @@ def compact_inference_data(idata, *, predictive: bool = False, max_draws: int = 
 
     * At most ``max_draws`` draws (a stride in every chain; :func:`sample` already
       keeps about the run's ESS, at most :data:`STORED_MAX_DRAWS`).
-    * Draws as float32 (as :func:`to_inference_data` makes them); observed and
-      constant data as they are.
+    * Arrays as they are: :func:`to_inference_data` already gives float32 draws,
+      and an InferenceData built otherwise keeps its values (what was summarised is
+      what is stored).
     * No ``posterior_predictive`` group unless ``predictive``; ``sample_stats`` keeps
       ``lp`` only (``acceptance_rate`` repeats one number per walker).
 
@@ -1124,18 +1122,9 @@ def compact_inference_data(idata, *, predictive: bool = False, max_draws: int = 
             ds = ds.drop_vars("acceptance_rate")
         if "draw" in ds.dims and stride > 1:
             ds = ds.isel(draw=slice(None, None, stride))
-        if name in _FLOAT32_GROUPS:
-            ds = ds.map(_as_float32)
         groups[name] = ds
     groups["posterior"] = groups["posterior"].assign_attrs(stored_thin=int(stride))
     return type(idata)(**groups)
-
-
-def _as_float32(v):
-    if v.dtype != np.float64:
-        return v
-    with np.errstate(over="ignore"):  # beyond float32's 3.4e38: inf
-        return v.astype(np.float32)
 
 
 def save_netcdf(

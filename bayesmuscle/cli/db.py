@@ -697,7 +697,11 @@ def run_fatigue(args: argparse.Namespace) -> int:
         source=_source(args),
         endurance=endurance,
         rng=args.seed,
+        warn_identifiability=False,
     )
+    from .fatigue import warn_identifiability
+
+    warn_identifiability(result)
     if args.plot:
         save_figure(plot_fatigue_fit(result), args.plot)
     out = result.to_dict()

@@ -40,12 +40,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import sys
 import warnings
 from pathlib import Path
 
 from .._random import spawn
 from ..errors import InputError
 from ..fatigue.capacity import ENDURANCE_POWER_LAW, FatigueCurves
+from ..fatigue.identify import IdentifiabilityWarning
 from ..fatigue.posterior import (
     FATIGUE_PARAMETERS,
     FATIGUE_SAMPLER_CONFIG,
@@ -384,19 +386,24 @@ def run_fit(args: argparse.Namespace) -> int:
     prior = FatiguePrior.for_joint(args.joint)
     config = dataclasses.replace(FATIGUE_SAMPLER_CONFIG, progress=args.progress)
     endurance = read_endurance(args.endurance) if args.endurance else None
-    if args.manifest:
-        res = fit_protocol_manifest(
-            args.manifest,
-            endurance,
-            prior=prior,
-            config=config,
-            tap_duration_s=args.tap_ms / 1e3,
-            rng=args.seed,
-        )
-    else:
-        res = fit_fatigue(
-            read_series(args.series), endurance, prior=prior, config=config, rng=args.seed
-        )
+    # the identifiability warning goes to stderr as one plain line (it is also in
+    # the note of the output)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        if args.manifest:
+            res = fit_protocol_manifest(
+                args.manifest,
+                endurance,
+                prior=prior,
+                config=config,
+                tap_duration_s=args.tap_ms / 1e3,
+                rng=args.seed,
+            )
+        else:
+            res = fit_fatigue(
+                read_series(args.series), endurance, prior=prior, config=config, rng=args.seed
+            )
+    warn_identifiability(res)
     if plot is not None:
         save_figure(plot_fatigue_fit(res), plot)
     if save is not None:
@@ -408,6 +415,13 @@ def run_fit(args: argparse.Namespace) -> int:
     else:
         print(_text(res))
     return 0
+
+
+def warn_identifiability(res: FatigueResult) -> None:
+    """Print the fit's identifiability messages to stderr, one ``warning:`` line each."""
+    if res.identifiability is not None:
+        for msg in res.identifiability.messages:
+            print(f"warning: {msg}", file=sys.stderr)
 
 
 def _text(res: FatigueResult) -> str:

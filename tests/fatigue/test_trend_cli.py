@@ -135,3 +135,18 @@ def test_design_cli(capsys, tmp_path):
         )
         == 2
     )
+
+
+def test_fit_cli_warns_on_a_protocol_that_cannot_inform_recovery(tmp_path, capsys):
+    # a 60-s hold, then one probe 20 min later: recovery is over before it is probed
+    series = tmp_path / "SERIES.csv"
+    series.write_text(
+        "time_s,activation,Pi_T_mean,Pi_T_sd\n0,1,3.0,0.1\n20,1,2.6,0.1\n40,1,2.3,0.1\n"
+        "60,0,2.0,0.1\n1260,0,3.0,0.1\n"
+    )
+    assert main(["fatigue", "fit", "--series", str(series), "--json", "--seed", "1"]) == 0
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    assert out["identifiability"]["separable"] is False
+    assert "warning: tau_R_s is weakly informed" in cap.err
+    assert "Warning:" not in cap.err  # one plain line, no Python warning format

@@ -137,7 +137,10 @@ def test_design_cli(capsys, tmp_path):
     )
 
 
-def test_fit_cli_warns_on_a_protocol_that_cannot_inform_recovery(tmp_path, capsys):
+def test_fit_cli_warns_on_a_protocol_that_cannot_inform_recovery(tmp_path, capsys, monkeypatch):
+    from tests.fatigue.helpers import QUICK
+
+    monkeypatch.setattr("bayesmuscle.cli.fatigue.FATIGUE_SAMPLER_CONFIG", QUICK)
     # a 60-s hold, then one probe 20 min later: recovery is over before it is probed
     series = tmp_path / "SERIES.csv"
     series.write_text(

@@ -43,7 +43,7 @@ What is left out
     that matches no pair at all is an error naming the closest names in the file;
     so is an analysis with nothing left to analyse.
 
-Assumptions (PHYSICS.md section 4)
+Assumptions (docs/physics.md section 4)
     D is the one-period logarithmic decrement ``ln(a_1/a_3)`` (the paper's beta);
     F is the damped frequency of the free oscillation. The only per-tap uncertainty
     is the export's rounding (D to 0.01, F to 0.1 Hz); the rest of the device's
@@ -52,8 +52,10 @@ Assumptions (PHYSICS.md section 4)
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
+import sys
 from collections import defaultdict
 from collections.abc import Callable, Mapping, Sequence
 from types import MappingProxyType
@@ -62,11 +64,12 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 
 from ._parallel import local_pool
-from ._random import RNGLike, as_generator, labelled_seed
+from ._random import RNGLike, as_generator, base_seed, labelled_seed
 from .errors import InputError
 from .inference.sampling import SamplerConfig, Summary, summarize
 from .inference.state import (
     MODELS,
+    STATE_SAMPLER_CONFIG,
     StatePrior,
     StateResult,
     analyze_condition,
@@ -76,6 +79,7 @@ from .inference.state import (
 from .model import complexes_from_decrements
 from .recording import read_device_export
 from .reliability.session import DEVICE_QUANTITIES, SessionValue, session_value
+from .vocabulary import flatten_summaries
 
 __all__ = [
     "CONDITION_KEYS",
@@ -106,7 +110,6 @@ CONDITION_KEYS = (
 SITE_KEYS = ("subject", "object", "location", "side")
 #: Taps a condition needs (the tap scatter is estimated).
 MIN_TAPS = 2
-_SUMMARY_COLS = ("mean", "sd", "hdi95_low", "hdi95_high")
 #: Device quantities whose loaded-minus-reference difference a pair reports.
 _PAIR_DELTAS = ("F_hz", "S_n_per_m")
 #: Posterior draws behind a pair's ``delta_*`` summaries and probabilities.
@@ -220,7 +223,7 @@ def assign_multiscans(df):
     its = df["iteration"].tolist() if "iteration" in df else [None] * len(df)
     count: dict[tuple, int] = defaultdict(int)
     out = np.zeros(len(df), dtype=int)
-    prev, seen = None, set()
+    prev, seen = None, set[Any]()
     for i in order:
         key, it = keys[i], its[i]
         repeated = it is not None and it == it and it in seen  # NaN != NaN
@@ -258,7 +261,8 @@ def _match_pairs(df, pair_by, reference, loaded):
     loose = defaultdict(list)  # the key without its measurement id -> keys
     for k in keys:
         loose[(*k[:mid], *k[mid + 1 :])].append(k)
-    pairs, unmatched = [], []
+    pairs: list[tuple[Any, Any]] = []
+    unmatched: list[Any] = []
     for key in keys:
         value = key[idx]
         if pair_by == "state":
@@ -270,13 +274,14 @@ def _match_pairs(df, pair_by, reference, loaded):
                 continue
             partner_value = value.replace(reference, loaded)
         partner = (*key[:idx], partner_value, *key[idx + 1 :])
+        found: tuple[Any, ...] | None = partner
         if partner not in keyset:
             near = loose.get((*partner[:mid], *partner[mid + 1 :]), [])
-            partner = near[0] if len(near) == 1 else None
-        if partner is None:
+            found = near[0] if len(near) == 1 else None
+        if found is None:
             unmatched.append(key)
         else:
-            pairs.append((key, partner))
+            pairs.append((key, found))
     return pairs, unmatched
 
 
@@ -396,6 +401,7 @@ def analyze_export(
     dayfirst: bool | None = None,
     singles: bool = True,
     fit: bool = True,
+    progress: bool | None = None,
     rng: RNGLike = None,
 ) -> ExportAnalysis:
     """Analyse a device export: per-condition posteriors and reference/loaded pairs.
@@ -426,6 +432,9 @@ def analyze_export(
     fit : bool, default True
         ``False``: only the device's own quantities of every condition (closed form,
         fast): no decrement/frequency posteriors (NaN columns), no pairs.
+    progress : bool or None, default None
+        A progress bar over the fits on stderr; ``None``: only when stderr is a
+        terminal. The fits' own sampler bars are off.
     rng : numpy.random.Generator, int or None
         With an int seed, each fit's seed is :func:`~bayesmuscle._random.labelled_seed`
         of it and the fit's condition keys, so a pair's numbers do not depend on which
@@ -495,7 +504,7 @@ def analyze_export(
         )
     resolution = df.attrs.get("resolution", {})
     device = {k: _device_values(g, resolution) for k, g in groups.items() if k not in few}
-    multiscans = {k: _multiscan_stats(g) for k, g in groups.items() if k not in few}
+    multiscans = _multiscan_stats_by_condition(df, [k for k in groups if k not in few])
 
     def taps(key):
         g = groups[key]
@@ -504,22 +513,16 @@ def analyze_export(
 
     # one seed per fit from the base seed and the fit's names: a pair's numbers do not
     # depend on which other conditions were selected
-    base = int(as_generator(rng).integers(2**62)) if not isinstance(rng, int) else rng
+    base = base_seed(rng)
+    # the export's bar is the progress: the fits' own sampler bars are off
+    config = dataclasses.replace(config or STATE_SAMPLER_CONFIG, progress=False)
     jobs_p = [
         (taps(r), taps(t), model, prior, config, labelled_seed(base, "pair", *r, *t))
         for r, t in pairs
     ]
     singles_ = singles_ if singles and fit else []
     jobs_s = [(taps(k), prior, config, labelled_seed(base, "condition", *k)) for k in singles_]
-    if workers > 1 and len(jobs_p) + len(jobs_s) > 1:
-        # fork: the workers start at once with everything imported (spawn would import
-        # the stack anew in each); BLAS is limited to one thread as in batches
-        with local_pool(workers, start_method="fork") as ex:
-            res_p = list(ex.map(_fit_pair, jobs_p, chunksize=4))
-            res_s = list(ex.map(_fit_condition, jobs_s, chunksize=4))
-    else:
-        res_p = [_fit_pair(j) for j in jobs_p]
-        res_s = [_fit_condition(j) for j in jobs_s]
+    res_p, res_s = _run_fits(jobs_p, jobs_s, workers, progress)
     results: dict = {}
     cond_rows, pair_rows = [], []
     for (ref, load), res in zip(pairs, res_p, strict=True):
@@ -529,7 +532,7 @@ def analyze_export(
                 ref, load, res, groups, device, labelled_seed(base, "device pair", *ref, *load)
             )
         )
-        for key, (b, f) in ((ref, ("beta_0", "f_0")), (load, ("beta", "f"))):
+        for key, (b, f) in ((ref, ("beta_0", "f0_hz")), (load, ("beta", "f_hz"))):
             if key not in results:
                 results[key] = res
                 cond_rows.append(
@@ -538,7 +541,7 @@ def analyze_export(
     for key, res in zip(singles_, res_s, strict=True):
         results[key] = res
         cond_rows.append(
-            _condition_row(key, groups[key], res, "beta_0", "f_0", False, device[key])
+            _condition_row(key, groups[key], res, "beta_0", "f0_hz", False, device[key])
         )
     if not fit:
         cond_rows = [_condition_row(k, groups[k], None, "", "", False, device[k]) for k in device]
@@ -568,6 +571,41 @@ def analyze_export(
             }
         ),
     )
+
+
+def _run_fits(jobs_p: list, jobs_s: list, workers: int, progress: bool | None):
+    """The pair and single-condition fits, in ``workers`` processes, with a progress bar."""
+    from tqdm.auto import tqdm
+
+    show = sys.stderr.isatty() if progress is None else bool(progress)
+    n = len(jobs_p) + len(jobs_s)
+    bar = tqdm(
+        total=n,
+        desc="export fits",
+        unit="fit",
+        disable=not show or n == 0,
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
+    with bar:
+        if workers > 1 and n > 1:
+            # fork: the workers start at once with everything imported (spawn would
+            # import the stack anew in each); BLAS is limited to one thread as in batches
+            with local_pool(workers, start_method="fork") as ex:
+                res_p = _collect(ex.map(_fit_pair, jobs_p, chunksize=2), bar)
+                res_s = _collect(ex.map(_fit_condition, jobs_s, chunksize=2), bar)
+        else:
+            res_p = _collect(map(_fit_pair, jobs_p), bar)
+            res_s = _collect(map(_fit_condition, jobs_s), bar)
+    return res_p, res_s
+
+
+def _collect(results, bar) -> list:
+    out = []
+    for r in results:
+        out.append(r)
+        bar.update(1)
+    return out
 
 
 def _too_few(groups: Mapping[tuple, Any], pairs: Sequence[tuple]) -> list[dict[str, Any]]:
@@ -600,16 +638,27 @@ def _too_few(groups: Mapping[tuple, Any], pairs: Sequence[tuple]) -> list[dict[s
     return out
 
 
-def _multiscan_stats(g) -> dict[str, list[tuple[int, float, float, int]]]:
-    """Each multiscan's ``(number, mean, var, n_taps)`` per device quantity."""
-    out = {}
+def _multiscan_stats_by_condition(df, keys) -> dict[tuple, dict[str, list]]:
+    """Each multiscan's ``(number, mean, var, n_taps)`` per device quantity and condition.
+
+    One ``groupby`` over (condition, multiscan) for all conditions in ``keys``: one per
+    condition costs pandas' overhead hundreds of times in an export.
+    """
+    wanted = set(keys)
+    out: dict[tuple, dict[str, list]] = {k: {} for k in keys}
+    by = [*CONDITION_KEYS, "multiscan"]
     for q in DEVICE_QUANTITIES:
-        if q not in g.columns:
+        if q not in df.columns:
             continue
-        st = g[np.isfinite(g[q])].groupby("multiscan")[q].agg(["mean", "var", "count"])
-        out[q] = [
-            (int(m), float(r["mean"]), float(r["var"]), int(r["count"])) for m, r in st.iterrows()
-        ]
+        st = df[np.isfinite(df[q])].groupby(by, sort=True)[q].agg(["mean", "var", "count"])
+        for k in keys:
+            out[k][q] = []
+        for idx, mean, var, count in zip(
+            st.index, st["mean"], st["var"], st["count"], strict=True
+        ):
+            key = tuple(idx[:-1])
+            if key in wanted:
+                out[key][q].append((int(idx[-1]), float(mean), float(var), int(count)))
     return out
 
 
@@ -654,7 +703,7 @@ def shared_alpha_check(pairs) -> dict[str, Any]:
 
 def _summary_cols(prefix: str, s: Summary) -> dict[str, float]:
     """``{prefix}_mean``, ``_sd``, ``_hdi95_low``, ``_hdi95_high`` of a summary."""
-    return dict(zip([f"{prefix}_{c}" for c in _SUMMARY_COLS], s, strict=True))
+    return flatten_summaries({prefix: s}, (prefix,), missing=math.nan)  # type: ignore[return-value]
 
 
 _NAN_SUMMARY = Summary(math.nan, math.nan, math.nan, math.nan)

@@ -15,6 +15,10 @@ Subcommands (see :mod:`bayesmuscle.store` for the store itself)::
     bayesmuscle db trend --db PATH --subject S --muscle M [--side L|R] [--quantity Q]
         [--load LOAD.csv] [--tolerance 0.02] [--json] [--plot OUT.png]
     bayesmuscle db check --db PATH [--json]
+    bayesmuscle db population --db PATH (--reference R --loaded L | --pair-by side)
+        [--subject S...] [--quantities Q...] [--covariates NAME... --info EXPORT.csv]
+        [--tails normal|student] [--band PERCENT] [--plot OUT.png] [--figures DIR]
+        [--seed N] [--json]
 
 ``add`` stores the taps and analyses all relaxed and tensed taps of the session and
 muscle; with fewer than 2 taps of a state (e.g. relaxed only) the taps are stored,
@@ -129,6 +133,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     _register_trend(dbsub)
     _register_check(dbsub)
+    from . import db_population  # population effects from the store
+
+    db_population.register(dbsub)
 
 
 def _add_db(p: argparse.ArgumentParser) -> None:

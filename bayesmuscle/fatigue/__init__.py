@@ -7,7 +7,7 @@
 * :mod:`~bayesmuscle.fatigue.hill` -- the isometric Hill-type muscle–tendon unit
   whose maximal isometric force is scaled by ``c`` (:func:`simulate_isometric`).
 * :mod:`~bayesmuscle.fatigue.series` -- SERIES.csv / ENDURANCE.csv readers and
-  writers and the issue-6 protocol simulators.
+  writers and the simulators of the benchmark protocol (a maximal hold, then rest).
 * :mod:`~bayesmuscle.fatigue.prior` -- the priors of the fatigue-curve parameters
   (:class:`FatiguePrior`) and the sampled space.
 * :mod:`~bayesmuscle.fatigue.probes` -- probes recorded as tap files: MANIFEST.csv,
@@ -30,7 +30,7 @@
   the state-space model over sessions (exact Kalman filter and smoother) and its
   fit with a recovery forecast (:func:`fit_trend`, :func:`read_load`).
 
-See ``PHYSICS.md`` section 6 and issue 6.
+See ``docs/physics.md`` section 6.
 """
 
 from .capacity import (
@@ -63,6 +63,7 @@ from .hill import (
     step_excitation,
 )
 from .identify import IdentifiabilityWarning
+from .io import load_fatigue_result, save_fatigue_result
 from .plot import plot_trend
 from .posterior import (
     FatiguePrior,
@@ -71,6 +72,7 @@ from .posterior import (
     fit_protocol_manifest,
     plot_fatigue_fit,
 )
+from .probes import PROBE_MANIFEST_COLUMNS, read_probe_manifest
 from .protocols import Protocol
 from .series import (
     BENCHMARK_ENDURANCE_LOADS,
@@ -95,6 +97,7 @@ __all__ = [
     "ENDURANCE_HEADER",
     "ENDURANCE_POWER_LAW",
     "EXACT_LOAD_RANGE",
+    "PROBE_MANIFEST_COLUMNS",
     "REST_PROBE_OFFSETS_S",
     "REST_RECOVERY_MULTIPLIER",
     "SERIES_HEADER",
@@ -130,12 +133,15 @@ __all__ = [
     "fit_protocol_manifest",
     "fit_trend",
     "fit_wls",
+    "load_fatigue_result",
     "plot_fatigue_fit",
     "plot_trend",
     "probe_pi_t",
     "read_endurance",
     "read_load",
+    "read_probe_manifest",
     "read_series",
+    "save_fatigue_result",
     "simulate_capacity",
     "simulate_endurance_trials",
     "simulate_isometric",

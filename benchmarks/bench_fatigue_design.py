@@ -1,4 +1,4 @@
-"""Check of the protocol designer: are its predicted sds of tau_F_s and tau_R_s realised?
+"""Check of the protocol designer: its predicted sds of tau_F_s and tau_R_s, realised.
 
 For a planned protocol (default: a 2-min maximal hold, a 13-min rest, 20 probes, 5 %
 probe sd, four endurance trials) ``design_probes`` proposes probe times and predicts

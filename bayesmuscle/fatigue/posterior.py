@@ -38,7 +38,7 @@ Likelihood
     handful of trials (four in the benchmark) leaves only two residual degrees of
     freedom after ``b0_s`` and ``b1``, too few to inform a scatter parameter, which
     would then mostly reflect its own prior; 0.08 is the within-subject
-    repeatability the issue's benchmark and
+    repeatability the fatigue benchmark and
     :func:`~bayesmuscle.fatigue.series.simulate_endurance_trials` use. Give your
     laboratory's repeatability if it differs.
 
@@ -535,6 +535,20 @@ class FatigueResult(NamedTuple):
     def draws(self, name: str) -> NDArray[np.float64]:
         """All posterior draws of a scalar parameter, flattened."""
         return np.asarray(self.idata.posterior[name].values, dtype=float).ravel()
+
+    def summary(self) -> Any:
+        """The six parameters' summaries as a pandas DataFrame.
+
+        Index ``quantity``; columns ``mean``, ``sd``, ``hdi95_low``, ``hdi95_high``
+        (units of each parameter: ``tau_F_s`` and ``tau_R_s`` in s).
+
+        Examples
+        --------
+        >>> fit.summary().loc["tau_F_s", "mean"]  # doctest: +SKIP
+        """
+        from ..vocabulary import summary_frame
+
+        return summary_frame({n: self.summaries[n] for n in FATIGUE_PARAMETERS})
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``bayesmuscle fatigue fit --json``.

@@ -13,7 +13,7 @@ from bayesmuscle.fatigue import (
     save_fatigue_result,
     simulate_protocol,
 )
-from bayesmuscle.fatigue.posterior import fit_fatigue
+from bayesmuscle.fatigue.posterior import FATIGUE_PARAMETERS, fit_fatigue
 from bayesmuscle.fatigue.probes import ProbePosteriors
 from bayesmuscle.inference.sampling import Diagnostics
 from tests.fatigue.helpers import PI_T_MAX, QUICK, TRUTH, _quiet
@@ -65,3 +65,10 @@ def test_loading_another_file_is_refused(tmp_path):
         load_fatigue_result(path)
     with pytest.raises(InputError, match="no such file"):
         load_fatigue_result(tmp_path / "missing.nc")
+
+
+def test_summary_is_a_table_of_the_six_parameters(fit):
+    s = fit.summary()
+    assert list(s.index) == list(FATIGUE_PARAMETERS) and s.index.name == "quantity"
+    want = fit.summaries["tau_F_s"]
+    assert tuple(s.loc["tau_F_s"]) == (want.mean, want.sd, want.hdi_low, want.hdi_high)

@@ -188,6 +188,45 @@ def _derivatives(fv: NDArray, h: NDArray) -> tuple[NDArray, NDArray]:
     return grad, hess
 
 
+#: Step fractions of the line search, tried in order (0: stay, only the steps change).
+_SHRINKS = (1.0, 0.3, 0.1)
+
+
+def _line_search(
+    objective: Callable[[NDArray], NDArray],
+    x: NDArray,
+    f0: float,
+    delta: NDArray,
+    box: NDArray,
+    offsets: NDArray,
+) -> tuple[NDArray, NDArray, int]:
+    r"""The first of ``x + s delta``, :math:`s \in` :data:`_SHRINKS`, not below ``f0``, else ``x``.
+
+    Returns the point, the objective on its stencil (``point + offsets``) and the
+    evaluations spent. The stencil is evaluated only at the accepted point: one call
+    holds the full step's stencil and the shorter steps' centres, a second call (only
+    if the full step fails) the stencil of the point accepted. The result is that of
+    trying every step with its whole stencil in turn, at a fraction of the cost.
+    """
+    trials = [np.clip(x + s * delta, box[0], box[1]) for s in _SHRINKS]
+    if not np.any(delta):
+        fv = objective(trials[0] + offsets)
+        return trials[0], fv, fv.size
+    pts = np.vstack([trials[0] + offsets, np.array(trials[1:])])
+    vals = objective(pts)
+    n_short = len(trials) - 1
+    fv = vals[:-n_short]
+    if fv[0] >= f0 - 1e-9:
+        return trials[0], fv, vals.size
+    x_new = np.clip(x, box[0], box[1])
+    for xt, v in zip(trials[1:], vals[-n_short:], strict=True):
+        if v >= f0 - 1e-9:
+            x_new = xt
+            break
+    fv = objective(x_new + offsets)
+    return x_new, fv, vals.size + fv.size
+
+
 def fit_model(
     model: TapModel,
     data: TapData,
@@ -265,12 +304,8 @@ def fit_model(
             delta = delta / lim
         if gain < GAIN_TOL:  # at the mode already: only the steps change
             delta = 0.0 * delta
-        for shrink in (1.0, 0.3, 0.1, 0.0):
-            x_new = np.clip(x + shrink * delta, box[0], box[1])
-            fv_new = objective(x_new + stencil * h_new)
-            n_evals += fv_new.size
-            if fv_new[0] >= fv[0] - 1e-9 or shrink == 0.0:
-                break
+        x_new, fv_new, used = _line_search(objective, x, fv[0], delta, box, stencil * h_new)
+        n_evals += used
         x, fv, h = x_new, fv_new, h_new
     # Laplace covariance from the last Hessian (negative definite where the fit converged)
     w, v = np.linalg.eigh(-hess)

@@ -315,9 +315,9 @@ def _block_sizes(model: TapModel) -> tuple[int, ...]:
 
 
 def _g_integrand(
-    r_block: NDArray, rss: NDArray, p_block: int, p_total: int, n: int
+    r_block: NDArray, rss: NDArray, p_block: NDArray, p_total: int, n: int
 ) -> tuple[NDArray, NDArray]:
-    r"""Log integrand over :math:`u = \ln g` of one term's hyper-g/n mixture, and the nodes' ``g``.
+    r"""Log integrand over :math:`u = \ln g` of each term's hyper-g/n mixture and its nodes' ``g``.
 
     .. math:: \int_0^\infty (1+g)^{-p_j/2}\,
               \exp\!\Big(-\frac{N-1}{2}\,\frac{R_j}{(1+g)\,R_{ss}}\Big)\,p(g)\,dg
@@ -325,20 +325,23 @@ def _g_integrand(
     with :math:`p(g) = \frac{a-2}{2N}(1 + g/N)^{-a/2}`, by the trapezoid rule in ``u``
     (spacing 0.5) over ``[-8, 12]`` around the local empirical-Bayes
     :math:`\hat g = \max(F_j - 1, e^{-2})`, :math:`F_j = \frac{R_j/p_j}{R_{ss}/(N-1-p)}`
-    (Liang et al., sec. 2.3), per point. Shapes ``(K, G)``.
+    (Liang et al., sec. 2.3), per point and term. ``r_block`` has shape ``(K, J)``
+    (``J`` terms of sizes ``p_block``), ``rss`` ``(K,)``; the outputs ``(K, J, G)``. All
+    terms in one pass: the batches of a fit are small, so the cost is per call.
     """
+    rss_c = rss[:, None]
     with np.errstate(divide="ignore", invalid="ignore"):
-        f = (r_block / p_block) / (np.maximum(rss, 1e-300) / max(n - 1 - p_total, 1))
+        f = (r_block / p_block) / (np.maximum(rss_c, 1e-300) / max(n - 1 - p_total, 1))
         u0 = np.log(np.maximum(f - 1.0, math.exp(-2.0)))
     u0 = np.clip(np.where(np.isfinite(u0), u0, 0.0), -2.0, 600.0)
-    u = u0[:, None] + _LN_G_WINDOW[None, :]
+    u = u0[..., None] + _LN_G_WINDOW
     g = np.exp(u)
     a = HYPER_G_A
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         lg1 = np.logaddexp(0.0, u)  # ln(1 + g) without overflow
         logw = math.log((a - 2) / (2 * n)) - 0.5 * a * np.logaddexp(0.0, u - math.log(n))
-        quad = (0.5 * (n - 1)) * (r_block / rss)[:, None] * np.exp(-lg1)
-        val = -0.5 * p_block * lg1 - quad + logw + u + math.log(_LN_G_STEP)
+        quad = (0.5 * (n - 1)) * (r_block / rss_c)[..., None] * np.exp(-lg1)
+        val = (-0.5 * p_block)[:, None] * lg1 - quad + logw + u + math.log(_LN_G_STEP)
     return np.where(np.isfinite(val), val, -np.inf), g
 
 
@@ -362,12 +365,8 @@ def _blocks(model: TapModel, c: _Centred, n: int) -> _Blocks:
     edges = np.cumsum((0, *sizes))
     r = np.stack([np.sum(c.u[:, a:b] ** 2, axis=1) for a, b in itertools.pairwise(edges)], 1)
     rss = c.s0 - c.explained
-    ints, nodes = [], []
-    for j, pj in enumerate(sizes):
-        val, g = _g_integrand(r[:, j], rss, pj, model.n_linear, n)
-        ints.append(val)
-        nodes.append(g)
-    return _Blocks(rss, r, np.stack(ints, 1), np.stack(nodes, 1))
+    val, g = _g_integrand(r, rss, np.array(sizes, dtype=float), model.n_linear, n)
+    return _Blocks(rss, r, val, g)
 
 
 def family_log_marginal(model: TapModel, phi: ArrayLike, data: TapData) -> NDArray[np.float64]:

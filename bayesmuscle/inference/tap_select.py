@@ -270,6 +270,7 @@ def fit_model(
     fv = objective(x + stencil * h)
     n_evals += fv.size
     stalled = False
+    seen: dict[bytes, tuple[NDArray, NDArray]] = {}
     for _ in range(MAX_NEWTON):
         if not np.isfinite(fv[0]):
             break
@@ -304,8 +305,15 @@ def fit_model(
             delta = delta / lim
         if gain < GAIN_TOL:  # at the mode already: only the steps change
             delta = 0.0 * delta
-        x_new, fv_new, used = _line_search(objective, x, fv[0], delta, box, stencil * h_new)
-        n_evals += used
+        # the iteration is deterministic in (x, h): a state met before (the search
+        # cycling between the same points, as it does where the Hessian is not
+        # negative definite) repeats its line search exactly, so its result is reused
+        key = b"".join(a.tobytes() for a in (x, delta, h_new, fv[:1]))
+        if key not in seen:
+            x_new, fv_new, used = _line_search(objective, x, fv[0], delta, box, stencil * h_new)
+            n_evals += used
+            seen[key] = (x_new, fv_new)
+        x_new, fv_new = seen[key]
         x, fv, h = x_new, fv_new, h_new
     # Laplace covariance from the last Hessian (negative definite where the fit converged)
     w, v = np.linalg.eigh(-hess)

@@ -315,8 +315,8 @@ def _block_sizes(model: TapModel) -> tuple[int, ...]:
 
 
 def _g_integrand(
-    r_block: NDArray, rss: NDArray, p_block: NDArray, p_total: int, n: int
-) -> tuple[NDArray, NDArray]:
+    r_block: NDArray, rss: NDArray, p_block: NDArray, p_total: int, n: int, nodes: bool = True
+) -> tuple[NDArray, NDArray | None]:
     r"""Log integrand over :math:`u = \ln g` of each term's hyper-g/n mixture and its nodes' ``g``.
 
     .. math:: \int_0^\infty (1+g)^{-p_j/2}\,
@@ -328,6 +328,7 @@ def _g_integrand(
     (Liang et al., sec. 2.3), per point and term. ``r_block`` has shape ``(K, J)``
     (``J`` terms of sizes ``p_block``), ``rss`` ``(K,)``; the outputs ``(K, J, G)``. All
     terms in one pass: the batches of a fit are small, so the cost is per call.
+    ``nodes=False``: no ``g`` (``None``; the marginal likelihood needs only the integrand).
     """
     rss_c = rss[:, None]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -335,7 +336,7 @@ def _g_integrand(
         u0 = np.log(np.maximum(f - 1.0, math.exp(-2.0)))
     u0 = np.clip(np.where(np.isfinite(u0), u0, 0.0), -2.0, 600.0)
     u = u0[..., None] + _LN_G_WINDOW
-    g = np.exp(u)
+    g = np.exp(u) if nodes else None
     a = HYPER_G_A
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         lg1 = np.logaddexp(0.0, u)  # ln(1 + g) without overflow
@@ -356,16 +357,16 @@ class _Blocks(NamedTuple):
     rss: NDArray  # (K,) full least-squares residual sum of squares
     r: NDArray  # (K, n_blocks) sequential explained sums of squares R_j
     log_int: NDArray  # (K, n_blocks, G) log integrands
-    g: NDArray  # (K, n_blocks, G) nodes
+    g: NDArray | None  # (K, n_blocks, G) nodes (None: not computed)
 
 
-def _blocks(model: TapModel, c: _Centred, n: int) -> _Blocks:
+def _blocks(model: TapModel, c: _Centred, n: int, nodes: bool = True) -> _Blocks:
     """Per-term explained sums of squares (sequential, in column order) and g-integrands."""
     sizes = _block_sizes(model)
     edges = np.cumsum((0, *sizes))
     r = np.stack([np.sum(c.u[:, a:b] ** 2, axis=1) for a, b in itertools.pairwise(edges)], 1)
     rss = c.s0 - c.explained
-    val, g = _g_integrand(r, rss, np.array(sizes, dtype=float), model.n_linear, n)
+    val, g = _g_integrand(r, rss, np.array(sizes, dtype=float), model.n_linear, n, nodes)
     return _Blocks(rss, r, val, g)
 
 
@@ -396,7 +397,7 @@ def family_log_marginal(model: TapModel, phi: ArrayLike, data: TapData) -> NDArr
     c = _centre(ne)
     n = data.n
     out = np.full(x.shape[0], -np.inf)
-    blk = _blocks(model, c, n)
+    blk = _blocks(model, c, n, nodes=False)
     ok = c.ok & (blk.rss > 0)
     if not ok.any():
         return out
@@ -488,6 +489,7 @@ def family_conditional(model: TapModel, phi: ArrayLike, data: TapData) -> Family
     ne = _normal_equations(model, x, data)
     c = _centre(ne)
     blk = _blocks(model, c, data.n)
+    assert blk.g is not None
     log_w = blk.log_int - _logsumexp_rows(blk.log_int)[..., None]
     frac_nodes = blk.g / (1.0 + blk.g)
     shrink_b = np.sum(np.exp(log_w) * frac_nodes, axis=-1)  # (K, n_blocks)

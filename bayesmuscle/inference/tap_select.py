@@ -271,7 +271,7 @@ def fit_model(
     n_evals += fv.size
     stalled = False
     seen: dict[bytes, tuple[NDArray, NDArray]] = {}
-    for _ in range(MAX_NEWTON):
+    for it in range(MAX_NEWTON):
         if not np.isfinite(fv[0]):
             break
         if not np.all(np.isfinite(fv)):
@@ -310,7 +310,10 @@ def fit_model(
         # negative definite) repeats its line search exactly, so its result is reused
         key = b"".join(a.tobytes() for a in (x, delta, h_new, fv[:1]))
         if key not in seen:
-            x_new, fv_new, used = _line_search(objective, x, fv[0], delta, box, stencil * h_new)
+            # after the last iteration only the point is used (the covariance comes from
+            # the Hessian above), so its line search needs the centres only
+            offsets = stencil * h_new if it < MAX_NEWTON - 1 else np.zeros((1, d))
+            x_new, fv_new, used = _line_search(objective, x, fv[0], delta, box, offsets)
             n_evals += used
             seen[key] = (x_new, fv_new)
         x_new, fv_new = seen[key]

@@ -198,33 +198,33 @@ def _line_search(
     f0: float,
     delta: NDArray,
     box: NDArray,
-    offsets: NDArray,
+    offsets: NDArray | None,
 ) -> tuple[NDArray, NDArray, int]:
     r"""The first of ``x + s delta``, :math:`s \in` :data:`_SHRINKS`, not below ``f0``, else ``x``.
 
-    Returns the point, the objective on its stencil (``point + offsets``) and the
-    evaluations spent. The stencil is evaluated only at the accepted point: one call
-    holds the full step's stencil and the shorter steps' centres, a second call (only
-    if the full step fails) the stencil of the point accepted. The result is that of
-    trying every step with its whole stencil in turn, at a fraction of the cost.
+    Returns the point, the objective on its stencil (``point + offsets``; ``None``: at the
+    point only) and the evaluations spent. The result is that of trying every step with
+    its whole stencil in turn, at a fraction of the cost: one call takes the objective at
+    the steps' end points, a second the stencil of the point accepted (a full Newton step
+    is taken in a minority of iterations, so evaluating its stencil on speculation costs
+    more than it saves).
     """
-    trials = [np.clip(x + s * delta, box[0], box[1]) for s in _SHRINKS]
+    trials = np.array([np.clip(x + s * delta, box[0], box[1]) for s in _SHRINKS])
     if not np.any(delta):
-        fv = objective(trials[0] + offsets)
-        return trials[0], fv, fv.size
-    pts = np.vstack([trials[0] + offsets, np.array(trials[1:])])
-    vals = objective(pts)
-    n_short = len(trials) - 1
-    fv = vals[:-n_short]
-    if fv[0] >= f0 - 1e-9:
-        return trials[0], fv, vals.size
-    x_new = np.clip(x, box[0], box[1])
-    for xt, v in zip(trials[1:], vals[-n_short:], strict=True):
-        if v >= f0 - 1e-9:
-            x_new = xt
-            break
-    fv = objective(x_new + offsets)
-    return x_new, fv, vals.size + fv.size
+        x_new = trials[0]
+        used = 0
+    else:
+        vals = objective(trials)
+        used = vals.size
+        x_new = np.clip(x, box[0], box[1])
+        for xt, v in zip(trials, vals, strict=True):
+            if v >= f0 - 1e-9:
+                x_new = xt
+                break
+        if offsets is None:
+            return x_new, objective(x_new[None]), used + 1
+    fv = objective(x_new + (np.zeros((1, x.size)) if offsets is None else offsets))
+    return x_new, fv, used + fv.size
 
 
 def fit_model(
@@ -312,7 +312,7 @@ def fit_model(
         if key not in seen:
             # after the last iteration only the point is used (the covariance comes from
             # the Hessian above), so its line search needs the centres only
-            offsets = stencil * h_new if it < MAX_NEWTON - 1 else np.zeros((1, d))
+            offsets = stencil * h_new if it < MAX_NEWTON - 1 else None
             x_new, fv_new, used = _line_search(objective, x, fv[0], delta, box, offsets)
             n_evals += used
             seen[key] = (x_new, fv_new)

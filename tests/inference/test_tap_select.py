@@ -127,3 +127,56 @@ def test_clean_taps_rarely_get_extra_terms():
         sel = select_model(TapData.from_recording(_tap(seed=100 + seed)))
         extras += sel.model != TapModel()
     assert extras <= 2
+
+
+def _reference_line_search(objective, x, f0, delta, box, offsets):
+    """The straightforward line search: every step with its whole stencil, in turn."""
+    offs = np.zeros((1, x.size)) if offsets is None else offsets
+    used = 0
+    for shrink in (1.0, 0.3, 0.1, 0.0):
+        x_new = np.clip(x + shrink * delta, box[0], box[1])
+        fv = objective(x_new + offs)
+        used += fv.size
+        if fv[0] >= f0 - 1e-9 or shrink == 0.0:
+            break
+    return x_new, fv, used
+
+
+def test_fast_line_search_gives_the_same_selection(monkeypatch):
+    """Same model, mode and covariance as the straightforward search, fewer evaluations.
+
+    Taps of the muscle simulation's defaults (mode 3, the exact layer's relaxation, AR(1)
+    noise), where the fits take the most Newton steps; a clean tap for contrast. The
+    fast search only reorders and spares evaluations, so the results agree to rounding.
+    """
+    from bayesmuscle.inference import tap_select
+    from bayesmuscle.model import MuscleState
+    from bayesmuscle.simulate import simulate_muscle
+
+    scan = simulate_muscle(MuscleState(0.16, 2.5, 15.0), k_relaxed=1, k_tensed=1, rng=7)
+    taps = [scan.tensed[0], _tap(seed=5)]
+    fast = [select_model(TapData.from_recording(r)) for r in taps]
+    monkeypatch.setattr(tap_select, "_line_search", _reference_line_search)
+    slow = [select_model(TapData.from_recording(r)) for r in taps]
+    for a, b in zip(fast, slow, strict=True):
+        assert a.model == b.model
+        assert [t[0] for t in a.tried] == [t[0] for t in b.tried]
+        np.testing.assert_allclose(a.fit.phi, b.fit.phi, rtol=0, atol=1e-9 * a.fit.sd.min())
+        np.testing.assert_allclose(a.fit.cov, b.fit.cov, rtol=1e-9, atol=0)
+        assert a.n_evals < b.n_evals
+
+
+def test_g_integrand_of_all_terms_equals_term_by_term():
+    """The one-pass hyper-g integrands are those of each term alone, to the last bit."""
+    from bayesmuscle.inference.tap_linear import _g_integrand
+
+    gen = np.random.default_rng(2)
+    r = gen.exponential(50.0, size=(6, 3))
+    rss = gen.uniform(0.5, 2.0, size=6)
+    sizes = np.array([2.0, 1.0, 2.0])
+    val, g = _g_integrand(r, rss, sizes, 5, 400)
+    for j in range(sizes.size):
+        vj, gj = _g_integrand(r[:, j : j + 1], rss, sizes[j : j + 1], 5, 400)
+        np.testing.assert_array_equal(val[:, j], vj[:, 0])
+        np.testing.assert_array_equal(g[:, j], gj[:, 0])
+    assert _g_integrand(r, rss, sizes, 5, 400, nodes=False)[1] is None

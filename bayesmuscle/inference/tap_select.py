@@ -214,13 +214,19 @@ def _line_search(
         x_new = trials[0]
         used = 0
     else:
-        vals = objective(trials)
+        # with the stencil of staying at x, the outcome of most iterations (the Newton
+        # step fails where the Hessian is not negative definite yet)
+        x_stay = np.clip(x, box[0], box[1])
+        stay = np.zeros((0, x.size)) if offsets is None else x_stay + offsets
+        vals = objective(np.vstack([trials, stay]))
         used = vals.size
-        x_new = np.clip(x, box[0], box[1])
-        for xt, v in zip(trials, vals, strict=True):
+        x_new = x_stay
+        for xt, v in zip(trials, vals[: len(trials)], strict=True):
             if v >= f0 - 1e-9:
                 x_new = xt
                 break
+        else:
+            return x_stay, vals[len(trials) :] if offsets is not None else vals[:1], used
         if offsets is None:
             return x_new, objective(x_new[None]), used + 1
     fv = objective(x_new + (np.zeros((1, x.size)) if offsets is None else offsets))

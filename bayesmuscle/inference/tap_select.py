@@ -199,38 +199,36 @@ def _line_search(
     delta: NDArray,
     box: NDArray,
     offsets: NDArray | None,
+    expect_full: bool,
 ) -> tuple[NDArray, NDArray, int]:
     r"""The first of ``x + s delta``, :math:`s \in` :data:`_SHRINKS`, not below ``f0``, else ``x``.
 
     Returns the point, the objective on its stencil (``point + offsets``; ``None``: at the
     point only) and the evaluations spent. The result is that of trying every step with
     its whole stencil in turn, at a fraction of the cost: one call takes the objective at
-    the steps' end points, a second the stencil of the point accepted (a full Newton step
-    is taken in a minority of iterations, so evaluating its stencil on speculation costs
-    more than it saves).
+    the steps' end points and, on speculation, the stencil of the likely outcome -- the
+    full step (``expect_full``: the Hessian is negative definite, the fit converging) or
+    staying at ``x`` (the usual outcome before, where the Newton step overshoots); a
+    second call, if the guess was wrong, the stencil of the point accepted.
     """
     trials = np.array([np.clip(x + s * delta, box[0], box[1]) for s in _SHRINKS])
+    x_stay = np.clip(x, box[0], box[1])
     if not np.any(delta):
-        x_new = trials[0]
-        used = 0
-    else:
-        # with the stencil of staying at x, the outcome of most iterations (the Newton
-        # step fails where the Hessian is not negative definite yet)
-        x_stay = np.clip(x, box[0], box[1])
-        stay = np.zeros((0, x.size)) if offsets is None else x_stay + offsets
-        vals = objective(np.vstack([trials, stay]))
-        used = vals.size
-        x_new = x_stay
-        for xt, v in zip(trials, vals[: len(trials)], strict=True):
-            if v >= f0 - 1e-9:
-                x_new = xt
-                break
-        else:
-            return x_stay, vals[len(trials) :] if offsets is not None else vals[:1], used
-        if offsets is None:
-            return x_new, objective(x_new[None]), used + 1
-    fv = objective(x_new + (np.zeros((1, x.size)) if offsets is None else offsets))
-    return x_new, fv, used + fv.size
+        fv = objective(trials[0] + (np.zeros((1, x.size)) if offsets is None else offsets))
+        return trials[0], fv, fv.size
+    points = [*trials, x_stay]
+    guess = 0 if expect_full else len(trials)
+    spec = np.zeros((0, x.size)) if offsets is None else points[guess] + offsets
+    vals = objective(np.vstack([trials, spec]))
+    centres = vals[: len(trials)]
+    ok = np.flatnonzero(centres >= f0 - 1e-9)
+    chosen = int(ok[0]) if ok.size else len(trials)
+    if offsets is None:  # the last iteration: only the point is used
+        return points[chosen], np.array([centres[min(chosen, len(trials) - 1)]]), vals.size
+    if chosen == guess:
+        return points[chosen], vals[len(trials) :], vals.size
+    fv = objective(points[chosen] + offsets)
+    return points[chosen], fv, vals.size + fv.size
 
 
 def fit_model(
@@ -319,7 +317,9 @@ def fit_model(
             # after the last iteration only the point is used (the covariance comes from
             # the Hessian above), so its line search needs the centres only
             offsets = stencil * h_new if it < MAX_NEWTON - 1 else None
-            x_new, fv_new, used = _line_search(objective, x, fv[0], delta, box, offsets)
+            x_new, fv_new, used = _line_search(
+                objective, x, fv[0], delta, box, offsets, expect_full=bool(w.min() > 0)
+            )
             n_evals += used
             seen[key] = (x_new, fv_new)
         x_new, fv_new = seen[key]

@@ -129,7 +129,7 @@ def test_clean_taps_rarely_get_extra_terms():
     assert extras <= 2
 
 
-def _reference_line_search(objective, x, f0, delta, box, offsets):
+def _reference_line_search(objective, x, f0, delta, box, offsets, expect_full):
     """The straightforward line search: every step with its whole stencil, in turn."""
     offs = np.zeros((1, x.size)) if offsets is None else offsets
     used = 0
@@ -163,7 +163,8 @@ def test_fast_line_search_gives_the_same_selection(monkeypatch):
         assert [t[0] for t in a.tried] == [t[0] for t in b.tried]
         np.testing.assert_allclose(a.fit.phi, b.fit.phi, rtol=0, atol=1e-9 * a.fit.sd.min())
         np.testing.assert_allclose(a.fit.cov, b.fit.cov, rtol=1e-9, atol=0)
-        assert a.n_evals < b.n_evals
+    # the slow tap's many failed Newton steps no longer cost a stencil each
+    assert fast[0].n_evals < 0.7 * slow[0].n_evals
 
 
 def test_g_integrand_of_all_terms_equals_term_by_term():

@@ -28,6 +28,12 @@ date, the machine and the load average:
    and of a stored export pair; the store (SQLite + netCDF) per 100,000 taps from the
    batch's store.
 
+7. ``family``: stage 1 (``stage1_tap``: the tap family's model choice and Laplace fit)
+   of ``--family-taps`` taps of ``simulate_muscle``'s defaults (mode 3, the exact
+   layer's relaxation, AR(1) noise), against the careful fit of the same taps: median
+   CPU per tap, model fits and likelihood evaluations. ``--only family`` runs this part
+   alone.
+
 A quick check: ``python benchmarks/bench_speed.py --n-taps 5 --n-states 1
 --export-subjects 2 --batch-muscles 2``. The full run: ``nice -n 5 python
 benchmarks/bench_speed.py``.
@@ -63,6 +69,7 @@ from bayesmuscle.errors import ConvergenceWarning  # noqa: E402
 from bayesmuscle.export import analyze_export  # noqa: E402
 from bayesmuscle.inference.state import analyze_state, save_state_result  # noqa: E402
 from bayesmuscle.inference.tap import analyze_tap  # noqa: E402
+from bayesmuscle.inference.tap_estimate import stage1_tap  # noqa: E402
 from bayesmuscle.model import MuscleState  # noqa: E402
 from bayesmuscle.simulate import simulate_muscle  # noqa: E402
 
@@ -125,6 +132,33 @@ def part_taps(n: int, seed: int) -> dict:
         tap_wall_s=med(tap_wall),
         ratio_cpu=med(tap_cpu) / med(fit_cpu),
         ratio_wall=med(tap_wall) / med(fit_wall),
+    )
+
+
+def part_family(n: int, seed: int) -> dict:
+    gen = np.random.default_rng(np.random.SeedSequence([seed, 7]))
+    scan = simulate_muscle(
+        MuscleState(0.16, 2.5, 15.0), k_relaxed=n // 2, k_tensed=n - n // 2, rng=gen
+    )
+    recs = [*scan.relaxed, *scan.tensed]
+    stage1_tap(recs[0])  # warm-up
+    careful_fit(recs[0])
+    tap_cpu, fit_cpu, fits, evals = [], [], [], []
+    for rec in recs:
+        (_, sel, _), c, _ = timed(stage1_tap, rec)
+        tap_cpu.append(c)
+        fits.append(len(sel.tried))
+        evals.append(sel.n_evals)
+        fit_cpu.append(timed(careful_fit, rec)[1])
+    med = statistics.median
+    return report(
+        "family",
+        n=len(recs),
+        stage1_cpu_s=med(tap_cpu),
+        fit_cpu_s=med(fit_cpu),
+        ratio_cpu=med(tap_cpu) / med(fit_cpu),
+        model_fits=[min(fits), max(fits)],
+        evaluations=[min(evals), max(evals)],
     )
 
 
@@ -285,11 +319,18 @@ def main(argv=None) -> int:
     p.add_argument("--export-subjects", type=int, default=None, help="default: all")
     p.add_argument("--batch-muscles", type=int, default=10)
     p.add_argument("--startup-repeat", type=int, default=5)
+    p.add_argument("--family-taps", type=int, default=6)
+    p.add_argument("--only", choices=("all", "family"), default="all", help="parts to run")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = p.parse_args(argv)
     warnings.simplefilter("ignore", ConvergenceWarning)
     print(f"bench_speed {stamp()} on {machine()}, Python {platform.python_version()}")
+    if args.only == "family":
+        parts = [part_family(args.family_taps, args.seed)]
+        if args.json:
+            args.json.write_text(json.dumps({"machine": machine(), "parts": parts}, indent=2))
+        return 0
     parts = [part_taps(args.n_taps, args.seed)]
     state, fit_cpu_s = part_state(args.n_states, args.seed)
     parts.append(state)
@@ -300,6 +341,7 @@ def main(argv=None) -> int:
         batch, store = part_batch(args.batch_muscles, args.seed, fit_cpu_s, work)
         parts += [batch, part_startup(args.startup_repeat)]
         parts.append(part_size(exp, store, args.batch_muscles, work))
+    parts.append(part_family(args.family_taps, args.seed))
     if args.json:
         args.json.write_text(json.dumps({"machine": machine(), "parts": parts}, indent=2))
     return 0

@@ -275,6 +275,7 @@ def fit_model(
     n_evals += fv.size
     stalled = False
     seen: dict[bytes, tuple[NDArray, NDArray]] = {}
+    last_full = True
     for it in range(MAX_NEWTON):
         if not np.isfinite(fv[0]):
             break
@@ -318,9 +319,12 @@ def fit_model(
             # the Hessian above), so its line search needs the centres only
             offsets = stencil * h_new if it < MAX_NEWTON - 1 else None
             x_new, fv_new, used = _line_search(
-                objective, x, fv[0], delta, box, offsets, expect_full=bool(w.min() > 0)
+                objective, x, fv[0], delta, box, offsets, expect_full=last_full and w.min() > 0
             )
             n_evals += used
+            # outcomes come in runs: far from the mode the Newton step fails, near it
+            # the full step is taken (the guess of the next line search)
+            last_full = bool(np.array_equal(x_new, np.clip(x + delta, box[0], box[1])))
             seen[key] = (x_new, fv_new)
         x_new, fv_new = seen[key]
         x, fv, h = x_new, fv_new, h_new

@@ -7,8 +7,10 @@ Fit of one model (:func:`fit_model`)
     (centre, :math:`\pm h_i e_i`, :math:`\pm(h_ie_i + h_je_j)`), takes the gradient and
     Hessian from it, steps along the (eigenvalue-floored) Newton direction with a
     three-point line search, and re-scales the steps to half the current posterior
-    standard deviations. The Hessian at the mode, taken on the posterior's own scale,
-    gives the Laplace covariance :math:`\Sigma = (-\nabla^2 \ln p)^{-1}`.
+    standard deviations. The line search evaluates the stencil only at the point it
+    accepts (:func:`_line_search`), and a search state met before is not evaluated
+    again. The Hessian at the mode, taken on the posterior's own scale, gives the
+    Laplace covariance :math:`\Sigma = (-\nabla^2 \ln p)^{-1}`.
 
 Criterion: the Laplace evidence
     .. math::

@@ -23,7 +23,7 @@ def plot_fatigue_fit(result: FatigueResult, *, level: float = 0.9):
 
     Left: the posterior median of :math:`c(t)` with its central ``level`` credible
     band, maximal-effort intervals shaded (darker for higher effort). Middle: the
-    probes (``Pi_T_obs`` with ``±1 Pi_T_sd`` error bars), the band of
+    probes (``probe_Pi_T`` with ``±1 Pi_T_sd`` error bars), the band of
     :math:`\Pi_{T,max} c(t)` and the posterior predictive band of a repeated probe
     (which adds the probe's error). Right (with endurance trials only): the trials
     against the band of :math:`b_0 u^{b_1}`, log-log.
@@ -50,7 +50,7 @@ def plot_fatigue_fit(result: FatigueResult, *, level: float = 0.9):
     pi_max = np.asarray(post["Pi_T_max"].values).ravel()
     t = np.asarray(const["time_s"].values)
     u = np.asarray(const["activation"].values)
-    has_e = "endurance_s_obs" in obs
+    has_e = "endurance_s" in obs
     fig = new_figure(width_in=15.0 if has_e else 10.5, height_in=4.2)
     axes = fig.subplots(1, 3 if has_e else 2)
     ax_c, ax_p = axes[0], axes[1]
@@ -78,7 +78,7 @@ def plot_fatigue_fit(result: FatigueResult, *, level: float = 0.9):
         t_min, lo, hi, color="tab:blue", alpha=0.3, label=f"Π_T,max c(t), {100 * level:.0f} %"
     )
     ax_p.plot(t_min, med, color="tab:blue", lw=1.8)
-    rep = np.asarray(ppc["Pi_T_rep"].values).reshape(-1, t.size)
+    rep = np.asarray(ppc["probe_Pi_T"].values).reshape(-1, t.size)
     r_lo, r_hi = np.quantile(rep, (q[0], q[2]), axis=0)
     ax_p.fill_between(
         t / 60,
@@ -90,7 +90,7 @@ def plot_fatigue_fit(result: FatigueResult, *, level: float = 0.9):
     )
     ax_p.errorbar(
         t / 60,
-        np.asarray(obs["Pi_T_obs"].values),
+        np.asarray(obs["probe_Pi_T"].values),
         yerr=np.asarray(const["Pi_T_sd"].values),
         fmt="o",
         color="k",
@@ -106,7 +106,7 @@ def plot_fatigue_fit(result: FatigueResult, *, level: float = 0.9):
     if has_e:
         ax_e = axes[2]
         load = np.asarray(const["relative_load"].values)
-        et = np.asarray(obs["endurance_s_obs"].values)
+        et = np.asarray(obs["endurance_s"].values)
         uu = np.linspace(max(0.05, 0.8 * load.min()), min(0.95, 1.1 * load.max()), 100)
         b0 = np.asarray(post["b0_s"].values).ravel()
         b1 = np.asarray(post["b1"].values).ravel()

@@ -489,10 +489,11 @@ class FatigueResult(NamedTuple):
         ``posterior``: the six parameters, ``c`` (capacity on ``time_grid_s``) and
         ``Pi_T_probe`` (:math:`\Pi_{T,max} c(t_i)` at the probes);
         ``log_likelihood``: ``probes`` (per probe) and ``endurance`` (per trial, if
-        any); ``posterior_predictive``: ``Pi_T_rep`` (a replicate of every probe) and
-        ``endurance_s_rep``; ``observed_data``: ``Pi_T_obs`` (and ``log1p_Pi_T_obs``
-        for probes from taps), ``endurance_s_obs``; ``constant_data``: ``time_s``,
-        ``activation``, ``Pi_T_sd``, ``relative_load``.
+        any); ``observed_data`` and ``posterior_predictive`` (a replicate of each),
+        under the same names so that ``arviz.plot_ppc`` pairs them: ``probe_Pi_T``
+        (each probe's Pi_T [-]) and ``endurance_s`` (each trial's time to failure
+        [s]); ``constant_data``: ``time_s``, ``activation``, ``Pi_T_sd``,
+        ``relative_load`` (and ``log1p_Pi_T``, ``log1p_Pi_T_cov`` for probes from taps).
     summaries : dict of str to Summary
         The six parameters' posterior summaries.
     diagnostics : Diagnostics
@@ -651,7 +652,7 @@ def fit_fatigue(
         return out
 
     log_lik = {"probes": ll_p.reshape(*shape, -1)}
-    observed: dict[str, ArrayLike] = {"Pi_T_obs": series.Pi_T_mean}
+    observed: dict[str, ArrayLike] = {"probe_Pi_T": series.Pi_T_mean}
     constant: dict[str, ArrayLike] = {
         "time_s": series.time_s,
         "activation": series.activation,
@@ -661,25 +662,24 @@ def fit_fatigue(
         "c": ["time_grid_s"],
         "Pi_T_probe": ["probe"],
         "probes": ["probe"],
-        "Pi_T_rep": ["probe"],
-        "Pi_T_obs": ["probe"],
+        "probe_Pi_T": ["probe"],
         "time_s": ["probe"],
         "activation": ["probe"],
         "Pi_T_sd": ["probe"],
     }
     if data.log1p:
-        observed["log1p_Pi_T_obs"] = data.y
+        # the likelihood's own data (not replicated, so constant rather than observed)
+        constant["log1p_Pi_T"] = data.y
         constant["log1p_Pi_T_cov"] = probes.log1p_cov  # type: ignore[union-attr]
-        dims |= {"log1p_Pi_T_obs": ["probe"], "log1p_Pi_T_cov": ["probe", "probe2"]}
+        dims |= {"log1p_Pi_T": ["probe"], "log1p_Pi_T_cov": ["probe", "probe2"]}
     coords: dict[str, ArrayLike] = {"probe": np.arange(t.size), "time_grid_s": grid}
     if data.load.size:
         log_lik["endurance"] = ll_e.reshape(*shape, -1)
-        observed["endurance_s_obs"] = np.exp(data.ln_et)
+        observed["endurance_s"] = np.exp(data.ln_et)
         constant["relative_load"] = data.load
         dims |= {
             "endurance": ["trial"],
-            "endurance_s_rep": ["trial"],
-            "endurance_s_obs": ["trial"],
+            "endurance_s": ["trial"],
             "relative_load": ["trial"],
         }
         coords["trial"] = np.arange(data.load.size)
@@ -735,10 +735,10 @@ def _predictive(
         rep = np.expm1(np.log1p(pi_probe) + eps @ data.chol.T)  # type: ignore[union-attr]
     else:
         rep = pi_probe + eps * data.sd
-    out = {"Pi_T_rep": rep}
+    out = {"probe_Pi_T": rep}
     if data.load.size:
         ln_et = np.log(nat["b0_s"])[:, None] + nat["b1"][:, None] * np.log(data.load)[None, :]
-        out["endurance_s_rep"] = np.exp(ln_et + data.et_sd * gen.standard_normal(ln_et.shape))
+        out["endurance_s"] = np.exp(ln_et + data.et_sd * gen.standard_normal(ln_et.shape))
     return out
 
 

@@ -144,7 +144,9 @@ def test_result_contract_and_inference_data(full_fit):
     assert post["c"].dims[-1] == "time_grid_s"
     assert idata.log_likelihood["probes"].shape[-1] == 28
     assert idata.log_likelihood["endurance"].shape[-1] == 4
-    assert idata.posterior_predictive["Pi_T_rep"].shape[-1] == 28
+    assert idata.posterior_predictive["probe_Pi_T"].shape[-1] == 28
+    # observed and replicated data share names, so ArviZ's predictive check pairs them
+    assert set(idata.observed_data.data_vars) == set(idata.posterior_predictive.data_vars)
     assert diagnostics_of(idata) == full_fit.diagnostics
     # the derived capacity is the closed form of each draw's parameters
     k = (0, 5)
@@ -185,6 +187,15 @@ def test_same_seed_same_numbers_and_convergence_warning():
     with pytest.warns(ConvergenceWarning, match="fatigue"):
         res = fit_fatigue(series, config=strict, rng=5)
     assert not res.converged and res.to_dict()["diagnostics"]["converged"] is False
+
+
+def test_arviz_plot_ppc_draws_the_probes_and_trials(full_fit):
+    import arviz as az
+    import matplotlib.pyplot as plt
+
+    axes = az.plot_ppc(full_fit.idata, num_pp_samples=20, random_seed=0)
+    assert np.size(axes) == 2  # probe_Pi_T and endurance_s
+    plt.close("all")
 
 
 def test_plot_returns_a_figure(full_fit, series_only_fit):

@@ -1,0 +1,417 @@
+r"""The muscle-state models of stage 2: parametrisations, priors and the tap likelihood.
+
+Tap scatter (hierarchical, robust)
+    Taps of one state scatter about the state's values: tap ``i`` of state ``s``
+    has :math:`y_i - \mu_s \sim t_\nu(0, S_s)`, :math:`S_s =
+    \operatorname{diag}(\sigma_{n,s}^2, \sigma_{\omega,s}^2)` (log-scale scatter of the
+    damping ratio and of the natural frequency, estimated per state; shared by the two
+    states when either has fewer than :data:`MIN_TAPS_PER_STATE_SCATTER` taps, whose
+    own scatter is barely identified), :math:`\nu = 4`
+    so that one outlying tap cannot dominate. With the tap's own uncertainty the
+    likelihood of tap ``i`` is :math:`t_\nu(y_i \mid \mu_s, S_s + C_i)` (the sum of a
+    Student-t and a much narrower Gaussian approximated by a Student-t of the summed
+    scale).
+
+State means (PHYSICS.md section 2; issue models)
+    Relaxed: :math:`n_0 = \Pi_d`, :math:`\omega_0 = 2\pi f_0/\sqrt{1 - n_0^2}`.
+    Tensed, with :math:`s = \sqrt{1 + \Pi_T}`:
+
+    * ``joint`` (default): :math:`\omega_n = \omega_0 s`,
+      :math:`n = r_\alpha \Pi_d / s` -- tension adds stiffness (``k`` and ``M``
+      unchanged) and the decay rate may change by the ratio
+      :math:`r_\alpha = \alpha_t/\alpha_0` (prior centred on 1). ``Pi_T`` comes from
+      the frequencies (:math:`\omega_n^2/\omega_0^2 - 1`).
+    * ``shared``: the paper's model exactly, :math:`r_\alpha = 1`: decrements and
+      frequencies both inform ``Pi_T``.
+    * ``decrement``: the paper's recipe (eqs. 19-20, exact form): :math:`n = \Pi_d /
+      s`, the tensed frequency free, so only decrements inform ``Pi_T``.
+
+    All three model the same data (both coordinates of every tap), so their
+    pointwise log-likelihoods are comparable by LOO. ``joint`` and ``decrement`` are
+    two parametrisations of the same likelihood (each state's mean free) and differ
+    in their priors and in which number they call ``Pi_T``; ``shared`` is the
+    restricted model. Every model also reports :math:`\Pi_{T,dec} = n_0^2/n^2 - 1`,
+    :math:`\Pi_{T,freq} = \omega_n^2/\omega_0^2 - 1` and :math:`r_\alpha`, so users
+    see at once whether the paper's assumption holds for their muscle.
+
+Priors (:class:`StatePrior`)
+    Relaxed damped frequency ``f0_hz`` log-uniform on [6, 60] Hz; relaxed
+    decrement ``beta_0`` log-uniform on [0.1, 3] (as for one tap); :math:`\ln(1 +
+    \Pi_T)` uniform on [-1, 3.5] (``Pi_T`` from -0.63 to 32; values below 0 mean the
+    "tensed" recording is less tense, and are allowed so that the estimator is not
+    biased near 0); :math:`\ln r_\alpha \sim N(0, 0.3^2)`; tensed frequency (decrement
+    model) log-uniform on [6, 60] Hz; scatter sds half-normal with scales 0.1 (n) and
+    0.05 (omega) on the log scale (device tap-to-tap CVs are 3-11 %).
+
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.special import gammaln
+
+from ..model import beta_from_n
+from ..recording import MAX_FREQUENCY_HZ, MIN_FREQUENCY_HZ
+from .tap_estimate import TapEstimate
+
+__all__ = [
+    "MIN_TAPS_PER_STATE_SCATTER",
+    "MODELS",
+    "StateModel",
+    "StatePrior",
+]
+
+_TWO_PI = 2.0 * math.pi
+StateModel = Literal["joint", "shared", "decrement"]
+MODELS: tuple[str, ...] = ("joint", "shared", "decrement")
+_STATES = ("relaxed", "tensed")
+
+
+@dataclass(frozen=True)
+class StatePrior:
+    r"""Priors of the muscle-state models (module docstring).
+
+    Parameters
+    ----------
+    f0_hz : (float, float), default (6, 60)
+        Bounds of the log-uniform prior of the relaxed damped frequency [Hz] (and of
+        the tensed one in the ``decrement`` model).
+    beta_0 : (float, float), default (0.1, 3)
+        Bounds of the log-uniform prior of the relaxed decrement (dimensionless).
+    log1p_Pi_T : (float, float), default (-1, 3.5)
+        Bounds of the uniform prior of :math:`\ln(1 + \Pi_T)`.
+    r_alpha_log_sd : float, default 0.3
+        Standard deviation of the normal prior of :math:`\ln r_\alpha` (mean 0).
+    scatter_n_scale, scatter_omega_scale : float, default 0.1, 0.05
+        Scales of the half-normal priors of the log-scale tap scatter of ``n`` and of
+        ``omega_n``.
+    nu : float, default 4
+        Degrees of freedom of the Student-t tap scatter.
+    """
+
+    f0_hz: tuple[float, float] = (MIN_FREQUENCY_HZ, MAX_FREQUENCY_HZ)
+    beta_0: tuple[float, float] = (0.1, 3.0)
+    log1p_Pi_T: tuple[float, float] = (-1.0, 3.5)
+    r_alpha_log_sd: float = 0.3
+    scatter_n_scale: float = 0.1
+    scatter_omega_scale: float = 0.05
+    nu: float = 4.0
+
+    def __post_init__(self) -> None:
+        for name in ("f0_hz", "beta_0", "log1p_Pi_T"):
+            lo, hi = (float(v) for v in getattr(self, name))
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise ValueError(f"{name} must be (low, high) with low < high")
+            if name != "log1p_Pi_T" and lo <= 0:
+                raise ValueError(f"{name} bounds must be positive")
+            object.__setattr__(self, name, (lo, hi))
+        for name in ("r_alpha_log_sd", "scatter_n_scale", "scatter_omega_scale", "nu"):
+            if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
+                raise ValueError(f"{name} must be positive")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly dict."""
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+
+
+#: Below this many taps in a state, the two states share one tap scatter (the
+#: scatter of two or three taps alone is barely identified, and its posterior mixes
+#: badly).
+MIN_TAPS_PER_STATE_SCATTER = 4
+
+
+def _names(model: str, shared_scatter: bool = False) -> tuple[str, ...]:
+    if model == "single":
+        return ("log_f0_hz", "log_beta_0", "log_sigma_n_relaxed", "log_sigma_omega_relaxed")
+    third = {"joint": ("log_r_alpha",), "shared": (), "decrement": ("log_f_t_hz",)}[model]
+    scatter = (
+        ("log_sigma_n", "log_sigma_omega")
+        if shared_scatter
+        else (
+            "log_sigma_n_relaxed",
+            "log_sigma_omega_relaxed",
+            "log_sigma_n_tensed",
+            "log_sigma_omega_tensed",
+        )
+    )
+    return ("log_f0_hz", "log_beta_0", "log1p_Pi_T", *third, *scatter)
+
+
+class _Spec(NamedTuple):
+    """A compiled stage-2 model: prior constants and per-tap data as flat arrays."""
+
+    model: str
+    names: tuple[str, ...]
+    lo: NDArray  # box bounds of theta (-inf/inf where unbounded)
+    hi: NDArray
+    const: float  # log normalising constants of the priors
+    r_sd: float  # sd of the normal prior of ln r_alpha (joint only)
+    sig: int  # index of the first ln sigma
+    sig_scale2: NDArray  # squared half-normal scales of the sigmas
+    sig_cols: tuple[int, ...]  # columns of (n, omega) scatter of each state in the block
+    nu: float
+    t_const: float
+    # per state: (y_n, y_w, c00, c01, c11), relaxed then tensed
+    taps: tuple[tuple[NDArray, ...], ...]
+    sources: tuple[str, ...]
+
+
+def _compile(
+    relaxed: Sequence[TapEstimate], tensed: Sequence[TapEstimate], model: str, prior: StatePrior
+) -> _Spec:
+    shared_scatter = model != "single" and min(len(relaxed), len(tensed)) < (
+        MIN_TAPS_PER_STATE_SCATTER
+    )
+    names = _names(model, shared_scatter)
+    d = len(names)
+    lf, lb = np.log(prior.f0_hz), np.log(prior.beta_0)
+    lo, hi = np.full(d, -np.inf), np.full(d, np.inf)
+    lo[:2], hi[:2] = (lf[0], lb[0]), (lf[1], lb[1])
+    const = -math.log(lf[1] - lf[0]) - math.log(lb[1] - lb[0])
+    sig = 2
+    if model != "single":
+        lo[2], hi[2] = prior.log1p_Pi_T
+        const -= math.log(prior.log1p_Pi_T[1] - prior.log1p_Pi_T[0])
+        sig = 3
+        if model == "joint":
+            const -= math.log(prior.r_alpha_log_sd * math.sqrt(_TWO_PI))
+            sig = 4
+        elif model == "decrement":
+            lo[3], hi[3] = lf
+            const -= math.log(lf[1] - lf[0])
+            sig = 4
+    n_sig = d - sig
+    scales = np.array([prior.scatter_n_scale, prior.scatter_omega_scale] * (n_sig // 2))
+    lo[sig:], hi[sig:] = math.log(1e-5), math.log(2.0)
+    const += float(np.sum(math.log(2 / math.sqrt(_TWO_PI)) - np.log(scales)))
+    nu = prior.nu
+    t_const = gammaln((nu + 2) / 2) - gammaln(nu / 2) - math.log(nu * math.pi)
+    groups = (relaxed,) if model == "single" else (relaxed, tensed)
+    taps = []
+    for ts in groups:
+        y = np.array([t.mean for t in ts]).reshape(-1, 2)
+        c = np.array([t.cov for t in ts]).reshape(-1, 2, 2)
+        taps.append((y[:, 0], y[:, 1], c[:, 0, 0], c[:, 0, 1], c[:, 1, 1]))
+    sources = tuple(
+        f"{st}:{t.source}" for st, ts in zip(_STATES, groups, strict=False) for t in ts
+    )
+    sig_cols = (0, 1, 0, 1) if shared_scatter or model == "single" else (0, 1, 2, 3)
+    return _Spec(
+        model,
+        names,
+        lo,
+        hi,
+        const,
+        prior.r_alpha_log_sd,
+        sig,
+        scales**2,
+        sig_cols,
+        nu,
+        t_const,
+        tuple(taps),
+        sources,
+    )
+
+
+def _sigmas(theta: NDArray, spec: _Spec) -> NDArray:
+    """Tap scatter ``(sigma_n, sigma_omega)`` of relaxed then tensed, shape (K, 4)."""
+    return np.exp(theta[:, spec.sig :])[:, list(spec.sig_cols)]
+
+
+def _means(theta: NDArray, model: str) -> dict[str, NDArray]:
+    r"""State means :math:`(\ln n, \ln\omega_n)` for rows of ``theta`` (shape (K, d))."""
+    lf0, lb0 = theta[:, 0], theta[:, 1]
+    lq0 = 0.5 * np.log(_TWO_PI**2 + np.exp(2.0 * lb0))
+    ln_n0 = lb0 - lq0
+    ln_w0 = lf0 + lq0  # omega_0 = f0 sqrt(4 pi^2 + beta0^2)
+    out = {"ln_n0": ln_n0, "ln_w0": ln_w0}
+    if model == "single":
+        return out
+    half = 0.5 * theta[:, 2]
+    if model == "joint":
+        out["ln_nt"] = ln_n0 + theta[:, 3] - half
+        out["ln_wt"] = ln_w0 + half
+    elif model == "shared":
+        out["ln_nt"] = ln_n0 - half
+        out["ln_wt"] = ln_w0 + half
+    else:  # decrement: n from Pi_T, tensed damped frequency free
+        ln_nt = ln_n0 - half
+        out["ln_nt"] = ln_nt
+        with np.errstate(invalid="ignore", divide="ignore"):
+            n2 = np.exp(2.0 * np.minimum(ln_nt, 0.0))
+            out["ln_wt"] = theta[:, 3] + math.log(_TWO_PI) - 0.5 * np.log1p(-n2)
+    return out
+
+
+def _pointwise(theta: NDArray, spec: _Spec, m: dict[str, NDArray] | None = None) -> NDArray:
+    r"""Per-tap log-likelihood :math:`t_\nu(y_i \mid \mu_s, S_s + C_i)`, shape (K, N).
+
+    ``m`` are the state means of ``theta`` if the caller has them already.
+    """
+    m = _means(theta, spec.model) if m is None else m
+    sig2 = _sigmas(theta, spec) ** 2
+    keys = (("ln_n0", "ln_w0"), ("ln_nt", "ln_wt"))
+    parts = []
+    for s, (y_n, y_w, c00, c01, c11) in enumerate(spec.taps):
+        dn = y_n[None, :] - m[keys[s][0]][:, None]
+        dw = y_w[None, :] - m[keys[s][1]][:, None]
+        a = c00[None, :] + sig2[:, 2 * s, None]
+        c = c11[None, :] + sig2[:, 2 * s + 1, None]
+        det = a * c - c01 * c01
+        m2 = (c * dn * dn - 2.0 * c01 * dn * dw + a * dw * dw) / det
+        parts.append(
+            spec.t_const - 0.5 * np.log(det) - 0.5 * (spec.nu + 2) * np.log1p(m2 / spec.nu)
+        )
+    return np.concatenate(parts, axis=1)
+
+
+def _log_prior(theta: NDArray, spec: _Spec) -> NDArray:
+    """Log prior density of rows of theta known to lie in the box."""
+    ls = theta[:, spec.sig :]
+    lp = spec.const + np.sum(ls - 0.5 * np.exp(2.0 * ls) / spec.sig_scale2, axis=1)
+    if spec.model == "joint":
+        lp = lp - 0.5 * (theta[:, 3] / spec.r_sd) ** 2
+    return lp
+
+
+def _log_posterior_factory(spec: _Spec):
+    """Vectorised log posterior of theta (walkers in rows)."""
+
+    def log_prob(theta: NDArray) -> NDArray:
+        theta = np.atleast_2d(theta)
+        ok = np.all((theta >= spec.lo) & (theta <= spec.hi), axis=1)
+        out = np.full(theta.shape[0], -np.inf)
+        if not ok.any():
+            return out
+        th = theta[ok]
+        m = _means(th, spec.model)
+        if spec.model != "single":  # the tensed mode must oscillate
+            keep = (m["ln_nt"] < 0) & np.isfinite(m["ln_wt"])
+            ok[ok] = keep
+            th, m = th[keep], {k: v[keep] for k, v in m.items()}
+        if th.shape[0]:
+            out[ok] = _log_prior(th, spec) + _pointwise(th, spec, m).sum(axis=1)
+        return out
+
+    return log_prob
+
+
+def _initial_theta(
+    relaxed: Sequence[TapEstimate], tensed: Sequence[TapEstimate], spec: _Spec
+) -> NDArray:
+    """A start from per-state medians of the tap estimates (clipped into the box)."""
+    b0 = float(np.median([t.beta for t in relaxed]))
+    f0 = float(np.median([t.f_hz for t in relaxed]))
+
+    def spread(ts, k):
+        v = np.array([t.mean[k] for t in ts])
+        mad = 1.4826 * float(np.median(np.abs(v - np.median(v)))) if v.size > 1 else 0.0
+        return math.log(max(mad, 0.005))
+
+    x = [math.log(f0), math.log(b0)]
+    sig = [spread(relaxed, 0), spread(relaxed, 1)]
+    if spec.model != "single":
+        y0 = np.median([t.mean for t in relaxed], axis=0)
+        yt = np.median([t.mean for t in tensed], axis=0)
+        l1p = 2 * (y0[0] - yt[0]) if spec.model == "decrement" else 2 * (yt[1] - y0[1])
+        x.append(l1p)
+        if spec.model == "joint":
+            x.append(float(yt[0] - y0[0] + 0.5 * l1p))
+        elif spec.model == "decrement":
+            x.append(math.log(float(np.median([t.f_hz for t in tensed]))))
+        if len(spec.names) - spec.sig == 4:
+            sig += [spread(tensed, 0), spread(tensed, 1)]
+        else:  # one scatter for both states
+            sig = [max(sig[0], spread(tensed, 0)), max(sig[1], spread(tensed, 1))]
+    x = np.array(x + sig)
+    span = np.where(np.isfinite(spec.hi - spec.lo), spec.hi - spec.lo, 1.0)
+    return np.clip(x, spec.lo + 1e-3 * span, spec.hi - 1e-3 * span)
+
+
+def _to_physical(ln_n: NDArray, ln_w: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """``(n, omega_n, beta, f_hz)`` from log damping ratio and log natural frequency."""
+    n = np.exp(np.minimum(ln_n, -1e-12))
+    w = np.exp(ln_w)
+    return n, w, np.asarray(beta_from_n(n)), w * np.sqrt(1.0 - n * n) / _TWO_PI
+
+
+def _derived(samples: NDArray, spec: _Spec) -> dict[str, NDArray]:
+    """Posterior variables from sampled parameters, shape (chains, draws, d)."""
+    shape = samples.shape[:2]
+    th = samples.reshape(-1, samples.shape[-1])
+    m = _means(th, spec.model)
+    n0, w0, b0, f0 = _to_physical(m["ln_n0"], m["ln_w0"])
+    sg = _sigmas(th, spec)
+    out = {
+        "Pi_d": n0,
+        "beta_0": b0,
+        "f_0": f0,
+        "n_0": n0,
+        "omega_0": w0,
+        "sigma_n_relaxed": sg[:, 0],
+        "sigma_omega_relaxed": sg[:, 1],
+    }
+    if spec.model != "single":
+        nt, wt, bt, ft = _to_physical(m["ln_nt"], m["ln_wt"])
+        pt_freq = wt**2 / w0**2 - 1.0
+        pt_dec = n0**2 / nt**2 - 1.0
+        out.update(
+            {
+                "Pi_T": pt_dec if spec.model == "decrement" else pt_freq,
+                "Pi_T_decrement": pt_dec,
+                "Pi_T_frequency": pt_freq,
+                "r_alpha": (nt * wt) / (n0 * w0),
+                "beta": bt,
+                "f": ft,
+                "n": nt,
+                "omega": wt,
+                "sigma_n_tensed": sg[:, 2],
+                "sigma_omega_tensed": sg[:, 3],
+            }
+        )
+    return {k: v.reshape(shape) for k, v in out.items()}
+
+
+def _predictive(samples: NDArray, spec: _Spec, gen: np.random.Generator) -> dict[str, NDArray]:
+    r"""Posterior predictive: a new tap per state, and a replicate of every tap's estimate.
+
+    A new tap: :math:`y \sim t_\nu(\mu_s, S_s)`; a replicate of tap ``i``:
+    :math:`y_i^{rep} \sim t_\nu(\mu_s, S_s + C_i)` (the likelihood's own form).
+    """
+    shape = samples.shape[:2]
+    th = samples.reshape(-1, samples.shape[-1])
+    K = th.shape[0]
+    m = _means(th, spec.model)
+    sg = _sigmas(th, spec)
+    keys = (("ln_n0", "ln_w0"), ("ln_nt", "ln_wt"))
+    out: dict[str, NDArray] = {}
+    reps_b, reps_f = [], []
+    for si, (y_n, _, c00, c01, c11) in enumerate(spec.taps):
+        name = _STATES[si]
+        mu_n, mu_w = m[keys[si][0]], m[keys[si][1]]
+        sn, sw = sg[:, 2 * si], sg[:, 2 * si + 1]
+        g = np.sqrt(gen.chisquare(spec.nu, K) / spec.nu)
+        z = gen.standard_normal((K, 2))
+        _, _, b, f = _to_physical(mu_n + sn * z[:, 0] / g, mu_w + sw * z[:, 1] / g)
+        out[f"beta_new_{name}"] = b.reshape(shape)
+        out[f"f_hz_new_{name}"] = f.reshape(shape)
+        N = y_n.size
+        cov = np.stack([np.stack([c00, c01], -1), np.stack([c01, c11], -1)], -2)
+        cov = cov + np.zeros((K, N, 2, 2))
+        cov[..., 0, 0] += sn[:, None] ** 2
+        cov[..., 1, 1] += sw[:, None] ** 2
+        L = np.linalg.cholesky(cov)
+        e = np.einsum("knij,knj->kni", L, gen.standard_normal((K, N, 2)))
+        gg = np.sqrt(gen.chisquare(spec.nu, (K, N)) / spec.nu)
+        _, _, b, f = _to_physical(mu_n[:, None] + e[..., 0] / gg, mu_w[:, None] + e[..., 1] / gg)
+        reps_b.append(b)
+        reps_f.append(f)
+    out["beta_rep"] = np.concatenate(reps_b, axis=1).reshape(*shape, -1)
+    out["f_hz_rep"] = np.concatenate(reps_f, axis=1).reshape(*shape, -1)
+    return out

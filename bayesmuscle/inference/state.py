@@ -28,9 +28,11 @@ import json
 import os
 import warnings
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.stats import f as f_dist
 
 from .._random import RNGLike, as_generator, seed_of
 from ..errors import InputError
@@ -50,6 +52,8 @@ from .sampling import (
     to_inference_data,
 )
 from .state_models import (
+    AUTO_CANDIDATES,
+    FIT_MODELS,
     MIN_TAPS_PER_STATE_SCATTER,
     MODELS,
     StateModel,
@@ -60,12 +64,15 @@ from .state_models import (
     _log_posterior_factory,
     _pointwise,
     _predictive,
+    _Spec,
+    _tap_terms,
 )
 from .state_plot import plot_state
 from .state_result import (
     _SINGLE_VARS,
     _SUMMARY_VARS,
     StateResult,
+    TapUse,
     load_state_result,
     save_state_result,
 )
@@ -78,7 +85,9 @@ from .tap_estimate import (
 )
 
 __all__ = [
+    "AUTO_CANDIDATES",
     "DEVICE_ROUNDING",
+    "FIT_MODELS",
     "MIN_TAPS_PER_STATE_SCATTER",
     "MODELS",
     "STATE_SAMPLER_CONFIG",
@@ -87,6 +96,7 @@ __all__ = [
     "StateResult",
     "TapEstimate",
     "TapInput",
+    "TapUse",
     "analyze_condition",
     "analyze_state",
     "estimate_tap",
@@ -154,6 +164,34 @@ def _check_usable(state: str, est: list, bad: list) -> None:
         )
 
 
+def _split_flagged(
+    est: list[TapEstimate], exclude: bool
+) -> tuple[list[TapEstimate], list[TapEstimate]]:
+    """Used and excluded taps: flagged taps are left out while 2 unflagged remain."""
+    clean = [t for t in est if not t.flags]
+    if not exclude or len(clean) < 2 or len(clean) == len(est):
+        return list(est), []
+    return clean, [t for t in est if t.flags]
+
+
+def _tap_checks(
+    idata: Any, spec: _Spec, samples: NDArray, n_draws: int = 400
+) -> tuple[NDArray, NDArray]:
+    """Per used tap: posterior predictive tail probability of its distance, Pareto k."""
+    flat = samples.reshape(-1, samples.shape[-1])
+    step = max(1, flat.shape[0] // n_draws)
+    m2, _, dim = _tap_terms(flat[::step], spec)
+    p = np.mean(f_dist.sf(m2 / dim, dim, spec.nu), axis=0)
+    az = arviz()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            k = np.asarray(az.loo(idata, var_name="taps", pointwise=True).pareto_k)
+    except Exception:
+        k = np.full(p.size, np.nan)
+    return p, k
+
+
 def analyze_state(
     relaxed: Sequence[TapInput],
     tensed: Sequence[TapInput],
@@ -165,8 +203,10 @@ def analyze_state(
     compare: bool = False,
     tap_duration_s: float = DEFAULT_TAP_DURATION_S,
     rng: RNGLike = None,
+    exclude_flagged: bool = True,
+    mode3: bool = True,
 ) -> StateResult:
-    """Posterior of ``Pi_d`` and ``Pi_T`` from relaxed and tensed multiscans.
+    r"""Posterior of ``Pi_d`` and ``Pi_T`` from relaxed and tensed multiscans.
 
     Parameters
     ----------
@@ -176,20 +216,32 @@ def analyze_state(
         (:func:`estimate_tap`); estimates, e.g. from :func:`estimates_from_device`, are
         used as they are. Taps that cannot be read or analysed are left out and listed
         in ``rejected`` with the problem.
-    model : {"joint", "shared", "decrement"}, default "joint"
-        Muscle-level model (module docstring).
+    model : {"joint", "shared", "decrement", "sls", "auto"}, default "joint"
+        Muscle-level model (:mod:`~bayesmuscle.inference.state_models`); ``"auto"``
+        fits :data:`~bayesmuscle.inference.state_models.AUTO_CANDIDATES` and keeps
+        the one with the best LOO ELPD (``requested_model`` then says ``"auto"``,
+        ``auto_loo`` gives the ELPDs).
     prior : StatePrior, optional
     tap_prior : TapPrior, optional
         Search box of stage 1.
     config : SamplerConfig, optional
         emcee settings (default :data:`STATE_SAMPLER_CONFIG`).
     compare : bool, default False
-        Also fit the other two models and store each model's LOO ELPD in ``loo``.
+        Also fit the other models and store each model's LOO ELPD in ``loo``.
     tap_duration_s : float, default 0.015
         Duration of the tap force [s] for taps given as paths.
     rng : numpy.random.Generator, int or None
         The models' samplers use independent child streams of it, so a model's
         draws do not depend on whether the others were fitted.
+    exclude_flagged : bool, default True
+        Leave out taps that stage 1's quality checks flagged (device categories:
+        insufficient oscillation, probe jump-off, excessive noise) as long as two
+        unflagged taps remain in their state; they are listed in ``taps`` with
+        ``used = False`` and their reasons.
+    mode3 : bool, default True
+        Use the third mode of tensed taps whose model has one: the ratio of its
+        natural frequency to mode 1's is :math:`\sqrt{(1 + 9\Pi_T)/(1 + \Pi_T)}`
+        (the paper's string; in ``sls`` from the layer's cubic).
 
     Returns
     -------
@@ -204,34 +256,81 @@ def analyze_state(
         raise ValueError(f"model must be one of {', '.join(MODELS)}, got {model!r}")
     prior = prior or StatePrior()
     seed = seed_of(rng)
-    gens = dict(zip(MODELS, as_generator(rng).spawn(len(MODELS)), strict=True))
-    est_r, bad_r = _estimates_from(relaxed, "relaxed", tap_prior, tap_duration_s)
-    est_t, bad_t = _estimates_from(tensed, "tensed", tap_prior, tap_duration_s)
+    gens = dict(zip(FIT_MODELS, as_generator(rng).spawn(len(FIT_MODELS)), strict=True))
+    all_r, bad_r = _estimates_from(relaxed, "relaxed", tap_prior, tap_duration_s)
+    all_t, bad_t = _estimates_from(tensed, "tensed", tap_prior, tap_duration_s)
     rejected = tuple(bad_r + bad_t)
-    _check_usable("relaxed", est_r, bad_r)
-    _check_usable("tensed", est_t, bad_t)
+    _check_usable("relaxed", all_r, bad_r)
+    _check_usable("tensed", all_t, bad_t)
+    est_r, out_r = _split_flagged(all_r, exclude_flagged)
+    est_t, out_t = _split_flagged(all_t, exclude_flagged)
     cfg = config or STATE_SAMPLER_CONFIG
     # the other models only serve the LOO comparison: a shorter cap on their extensions
     others = dataclasses.replace(cfg, max_steps=max(cfg.n_steps, cfg.max_steps // 2))
-    fits = {model: _fit(est_r, est_t, model, prior, cfg, gens[model])}
+    first = AUTO_CANDIDATES if model == "auto" else (model,)
+    fits = {m: _fit(est_r, est_t, m, prior, cfg, gens[m], mode3) for m in first}
     if compare:
         fits.update(
-            {m: _fit(est_r, est_t, m, prior, others, gens[m]) for m in MODELS if m != model}
+            {
+                m: _fit(est_r, est_t, m, prior, others, gens[m], mode3)
+                for m in FIT_MODELS
+                if m not in fits
+            }
         )
-    idata, diag = fits[model]
-    loo = None
-    if compare:
-        az = arviz()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            loo = {m: float(az.loo(fits[m][0], var_name="taps").elpd_loo) for m in MODELS}
+    az = arviz()
+    elpd: dict[str, float] = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for m in fits if (compare or model == "auto") else ():
+            elpd[m] = float(az.loo(fits[m][0], var_name="taps").elpd_loo)
+    auto_loo = None
+    chosen = model
+    if model == "auto":
+        auto_loo = {m: elpd[m] for m in AUTO_CANDIDATES}
+        chosen = max(AUTO_CANDIDATES, key=lambda m: auto_loo[m])
+    idata, diag, spec, samples = fits[chosen]
+    loo = {m: elpd[m] for m in FIT_MODELS} if compare else None
+    if loo is not None:
         idata.posterior.attrs["loo"] = json.dumps(loo)
     summaries = {v: summarize(idata.posterior[v].values) for v in _SUMMARY_VARS}
+    p, k = _tap_checks(idata, spec, samples)
+    used3 = set((spec.taps[0][0].size + spec.mode3_idx).tolist())
+    taps = []
+    for i, (st, t) in enumerate(
+        [*(("relaxed", t) for t in est_r), *(("tensed", t) for t in est_t)]
+    ):
+        ki = float(k[i]) if np.isfinite(k[i]) else None
+        taps.append(_use(st, t, True, i in used3, float(p[i]), ki))
+    taps += [_use("relaxed", t, False) for t in out_r] + [_use("tensed", t, False) for t in out_t]
     idata.posterior.attrs.update(
-        {"model": model, "seed": -1 if seed is None else seed, "rejected": json.dumps(rejected)}
+        {"model": chosen, "seed": -1 if seed is None else seed, "rejected": json.dumps(rejected)}
     )
     return StateResult(
-        model, idata, summaries, diag, tuple(est_r), tuple(est_t), rejected, loo, seed
+        chosen,
+        idata,
+        summaries,
+        diag,
+        tuple(est_r),
+        tuple(est_t),
+        rejected,
+        loo,
+        seed,
+        tuple(taps),
+        model,
+        auto_loo,
+    )
+
+
+def _use(
+    state: str,
+    t: TapEstimate,
+    used: bool,
+    mode3: bool = False,
+    p: float | None = None,
+    k: float | None = None,
+) -> TapUse:
+    return TapUse(
+        state, t.source, t.tap_model, t.flags, t.reasons, used, mode3, t.beta, t.f_hz, p, k
     )
 
 
@@ -267,7 +366,7 @@ def analyze_condition(
     seed = seed_of(rng)
     est, bad = _estimates_from(taps, "relaxed", tap_prior, tap_duration_s)
     _check_usable("condition", est, bad)
-    idata, diag = _fit(est, [], "single", prior, config, as_generator(rng))
+    idata, diag, _, _ = _fit(est, [], "single", prior, config, as_generator(rng))
     summaries = {v: summarize(idata.posterior[v].values) for v in _SINGLE_VARS}
     idata.posterior.attrs.update(
         {"model": "single", "seed": -1 if seed is None else seed, "rejected": json.dumps(bad)}
@@ -275,8 +374,9 @@ def analyze_condition(
     return StateResult("single", idata, summaries, diag, tuple(est), (), tuple(bad), None, seed)
 
 
-def _fit(est_r, est_t, model, prior, config, gen):
-    spec = _compile(est_r, est_t, model, prior)
+def _fit(est_r, est_t, model, prior, config, gen, mode3=True):
+    """One model's posterior: ``(idata, diagnostics, spec, samples)``."""
+    spec = _compile(est_r, est_t, model, prior, mode3)
     log_prob = _log_posterior_factory(spec)
     x0 = _initial_theta(est_r, est_t, spec)
     if not np.isfinite(log_prob(x0[None])[0]):  # e.g. a tensed start that does not oscillate
@@ -284,6 +384,12 @@ def _fit(est_r, est_t, model, prior, config, gen):
         if model == "joint":
             x0[3] = 0.0
     approx = laplace(log_prob, x0, bounds=(spec.lo, spec.hi), max_var=1.0)
+    if model == "sls":  # the layer's u: a second start (a visible layer, or none)
+        x1 = _initial_theta(est_r, est_t, spec, layer_u=0.02)
+        if np.isfinite(log_prob(x1[None])[0]):
+            alt = laplace(log_prob, x1, bounds=(spec.lo, spec.hi), max_var=1.0)
+            if log_prob(alt.mode[None])[0] > log_prob(approx.mode[None])[0]:
+                approx = alt
     mode, cov = approx.mode, approx.cov
     cfg = config or STATE_SAMPLER_CONFIG
     chol = np.linalg.cholesky(cov)
@@ -336,4 +442,4 @@ def _fit(est_r, est_t, model, prior, config, gen):
         },
         attrs={"state_prior": json.dumps(prior.to_dict())},
     )
-    return idata, res.diagnostics
+    return idata, res.diagnostics, spec, res.samples

@@ -58,19 +58,32 @@ from scipy.special import gammaln
 
 from ..model import beta_from_n
 from ..recording import MAX_FREQUENCY_HZ, MIN_FREQUENCY_HZ
+from .state_layer import layer_root
 from .tap_estimate import TapEstimate
 
 __all__ = [
+    "AUTO_CANDIDATES",
+    "FIT_MODELS",
     "MIN_TAPS_PER_STATE_SCATTER",
+    "MODE3",
     "MODELS",
     "StateModel",
     "StatePrior",
+    "mode3_coordinates",
 ]
 
 _TWO_PI = 2.0 * math.pi
-StateModel = Literal["joint", "shared", "decrement"]
-MODELS: tuple[str, ...] = ("joint", "shared", "decrement")
+StateModel = Literal["joint", "shared", "decrement", "sls", "auto"]
+#: The state models that are fitted; ``"auto"`` fits :data:`AUTO_CANDIDATES` and keeps
+#: the one with the best LOO ELPD.
+FIT_MODELS: tuple[str, ...] = ("joint", "shared", "decrement", "sls")
+#: Every value of ``model`` (``--model``).
+MODELS: tuple[str, ...] = (*FIT_MODELS, "auto")
+#: The models ``"auto"`` chooses among.
+AUTO_CANDIDATES: tuple[str, ...] = ("joint", "sls")
 _STATES = ("relaxed", "tensed")
+#: The stage-1 coordinate of a third mode: its log natural frequency [rad/s].
+MODE3 = "ln_omega_n3"
 
 
 @dataclass(frozen=True)
@@ -93,6 +106,15 @@ class StatePrior:
         ``omega_n``.
     nu : float, default 4
         Degrees of freedom of the Student-t tap scatter.
+    scatter_ratio3_scale : float, default 0.02
+        Scale of the half-normal prior of the tap scatter of the log frequency ratio
+        of mode 3 to mode 1 (tensed taps with a third mode).
+    layer_u_median, layer_u_log_sd : float, default 0.1, 1.0
+        ``sls``: :math:`u = B\omega_0` (the layer's relaxation time in units of
+        :math:`1/\omega_0`) is log-normal with this median and log-scale sd (95 %
+        within 0.014-0.71; its density vanishes at ``u = 0``, where the data of a
+        muscle without a visible layer leave it, so that the posterior follows the
+        prior there instead of piling up on a bound); box ``[1e-6, 1]``.
     """
 
     f0_hz: tuple[float, float] = (MIN_FREQUENCY_HZ, MAX_FREQUENCY_HZ)
@@ -102,6 +124,9 @@ class StatePrior:
     scatter_n_scale: float = 0.1
     scatter_omega_scale: float = 0.05
     nu: float = 4.0
+    scatter_ratio3_scale: float = 0.02
+    layer_u_median: float = 0.1
+    layer_u_log_sd: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("f0_hz", "beta_0", "log1p_Pi_T"):
@@ -111,7 +136,15 @@ class StatePrior:
             if name != "log1p_Pi_T" and lo <= 0:
                 raise ValueError(f"{name} bounds must be positive")
             object.__setattr__(self, name, (lo, hi))
-        for name in ("r_alpha_log_sd", "scatter_n_scale", "scatter_omega_scale", "nu"):
+        for name in (
+            "r_alpha_log_sd",
+            "scatter_n_scale",
+            "scatter_omega_scale",
+            "nu",
+            "scatter_ratio3_scale",
+            "layer_u_median",
+            "layer_u_log_sd",
+        ):
             if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
                 raise ValueError(f"{name} must be positive")
 
@@ -126,11 +159,16 @@ class StatePrior:
 MIN_TAPS_PER_STATE_SCATTER = 4
 
 
-def _names(model: str, shared_scatter: bool = False) -> tuple[str, ...]:
+def _names(model: str, shared_scatter: bool = False, mode3: bool = False) -> tuple[str, ...]:
     if model == "single":
         return ("log_f0_hz", "log_beta_0", "log_sigma_n_relaxed", "log_sigma_omega_relaxed")
-    third = {"joint": ("log_r_alpha",), "shared": (), "decrement": ("log_f_t_hz",)}[model]
-    scatter = (
+    third = {
+        "joint": ("log_r_alpha",),
+        "shared": (),
+        "decrement": ("log_f_t_hz",),
+        "sls": ("log_layer_u",),
+    }[model]
+    scatter: tuple[str, ...] = (
         ("log_sigma_n", "log_sigma_omega")
         if shared_scatter
         else (
@@ -140,6 +178,8 @@ def _names(model: str, shared_scatter: bool = False) -> tuple[str, ...]:
             "log_sigma_omega_tensed",
         )
     )
+    if mode3:  # signed: sigma_ratio3 = |s| (its posterior often reaches 0)
+        scatter = (*scatter, "sigma_ratio3_signed")
     return ("log_f0_hz", "log_beta_0", "log1p_Pi_T", *third, *scatter)
 
 
@@ -151,7 +191,7 @@ class _Spec(NamedTuple):
     lo: NDArray  # box bounds of theta (-inf/inf where unbounded)
     hi: NDArray
     const: float  # log normalising constants of the priors
-    r_sd: float  # sd of the normal prior of ln r_alpha (joint only)
+    r_sd: float  # sd of the normal prior of ln r_alpha (joint), of ln u (sls)
     sig: int  # index of the first ln sigma
     sig_scale2: NDArray  # squared half-normal scales of the sigmas
     sig_cols: tuple[int, ...]  # columns of (n, omega) scatter of each state in the block
@@ -160,15 +200,53 @@ class _Spec(NamedTuple):
     # per state: (y_n, y_w, c00, c01, c11), relaxed then tensed
     taps: tuple[tuple[NDArray, ...], ...]
     sources: tuple[str, ...]
+    # tensed taps with a third mode: their indices among the tensed taps, and
+    # z = (ln n, ln omega_n, ln(omega_n3 / omega_n)) with its covariance
+    mode3_idx: NDArray = np.zeros(0, dtype=int)
+    y3: NDArray = np.zeros((0, 3))
+    c3: NDArray = np.zeros((0, 3, 3))
+    t3_const: float = 0.0
+    u_loc: float = 0.0  # ln of the median of u (sls)
+
+
+def mode3_coordinates(est: TapEstimate) -> tuple[NDArray, NDArray] | None:
+    r"""A tensed tap's ``z = (ln n, ln omega_n, ln(omega_n3/omega_n))`` and covariance.
+
+    From the tap's stage-1 Gaussian in ``(ln n, ln omega_n, *extras)`` when its model
+    has a third mode (``extra_names`` has :data:`MODE3`), marginal over the other
+    extras; ``None`` otherwise (or when the covariance is not positive definite).
+    The ratio of mode 3's natural frequency to mode 1's is
+    :math:`\sqrt{(1 + 9\Pi_T)/(1 + \Pi_T)}` in the paper's model (PHYSICS.md
+    section 7), so it measures ``Pi_T`` within one tap.
+    """
+    if MODE3 not in est.extra_names or est.mean_full is None or est.cov_full is None:
+        return None
+    idx = [0, 1, 2 + est.extra_names.index(MODE3)]
+    y = np.asarray(est.mean_full, dtype=float)[idx]
+    c = np.asarray(est.cov_full, dtype=float)[np.ix_(idx, idx)]
+    a = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 1.0]])
+    z, cz = a @ y, a @ c @ a.T
+    cz = 0.5 * (cz + cz.T)
+    if not (np.all(np.isfinite(z)) and np.all(np.isfinite(cz))):
+        return None
+    if np.linalg.eigvalsh(cz)[0] <= 0:
+        return None
+    return z, cz
 
 
 def _compile(
-    relaxed: Sequence[TapEstimate], tensed: Sequence[TapEstimate], model: str, prior: StatePrior
+    relaxed: Sequence[TapEstimate],
+    tensed: Sequence[TapEstimate],
+    model: str,
+    prior: StatePrior,
+    mode3: bool = True,
 ) -> _Spec:
     shared_scatter = model != "single" and min(len(relaxed), len(tensed)) < (
         MIN_TAPS_PER_STATE_SCATTER
     )
-    names = _names(model, shared_scatter)
+    m3 = [] if model == "single" or not mode3 else [mode3_coordinates(t) for t in tensed]
+    idx3 = np.array([i for i, v in enumerate(m3) if v is not None], dtype=int)
+    names = _names(model, shared_scatter, idx3.size > 0)
     d = len(names)
     lf, lb = np.log(prior.f0_hz), np.log(prior.beta_0)
     lo, hi = np.full(d, -np.inf), np.full(d, np.inf)
@@ -186,12 +264,20 @@ def _compile(
             lo[3], hi[3] = lf
             const -= math.log(lf[1] - lf[0])
             sig = 4
-    n_sig = d - sig
-    scales = np.array([prior.scatter_n_scale, prior.scatter_omega_scale] * (n_sig // 2))
+        elif model == "sls":  # ln u ~ N(ln median, sd^2)
+            lo[3], hi[3] = math.log(1e-6), 0.0
+            const -= math.log(prior.layer_u_log_sd * math.sqrt(_TWO_PI))
+            sig = 4
+    n_sig = d - sig - (1 if idx3.size else 0)
+    scales = [prior.scatter_n_scale, prior.scatter_omega_scale] * (n_sig // 2)
+    if idx3.size:
+        scales.append(prior.scatter_ratio3_scale)
+    sc = np.array(scales)
     lo[sig:], hi[sig:] = math.log(1e-5), math.log(2.0)
-    const += float(np.sum(math.log(2 / math.sqrt(_TWO_PI)) - np.log(scales)))
+    const += float(np.sum(math.log(2 / math.sqrt(_TWO_PI)) - np.log(sc)))
     nu = prior.nu
     t_const = gammaln((nu + 2) / 2) - gammaln(nu / 2) - math.log(nu * math.pi)
+    t3_const = gammaln((nu + 3) / 2) - gammaln(nu / 2) - 1.5 * math.log(nu * math.pi)
     groups = (relaxed,) if model == "single" else (relaxed, tensed)
     taps = []
     for ts in groups:
@@ -202,20 +288,27 @@ def _compile(
         f"{st}:{t.source}" for st, ts in zip(_STATES, groups, strict=False) for t in ts
     )
     sig_cols = (0, 1, 0, 1) if shared_scatter or model == "single" else (0, 1, 2, 3)
+    y3 = np.array([m3[i][0] for i in idx3]).reshape(-1, 3)  # type: ignore[index]
+    c3 = np.array([m3[i][1] for i in idx3]).reshape(-1, 3, 3)  # type: ignore[index]
     return _Spec(
         model,
         names,
         lo,
         hi,
         const,
-        prior.r_alpha_log_sd,
+        prior.layer_u_log_sd if model == "sls" else prior.r_alpha_log_sd,
         sig,
-        scales**2,
+        sc**2,
         sig_cols,
         nu,
         t_const,
         tuple(taps),
         sources,
+        idx3,
+        y3,
+        c3,
+        t3_const,
+        math.log(prior.layer_u_median),
     )
 
 
@@ -224,8 +317,15 @@ def _sigmas(theta: NDArray, spec: _Spec) -> NDArray:
     return np.exp(theta[:, spec.sig :])[:, list(spec.sig_cols)]
 
 
-def _means(theta: NDArray, model: str) -> dict[str, NDArray]:
-    r"""State means :math:`(\ln n, \ln\omega_n)` for rows of ``theta`` (shape (K, d))."""
+def _means(theta: NDArray, spec: _Spec | str) -> dict[str, NDArray]:
+    r"""State means :math:`(\ln n, \ln\omega_n)` for rows of ``theta`` (shape (K, d)).
+
+    With tensed third-mode taps also ``ln_r3``, the log ratio of mode 3's natural
+    frequency to mode 1's; ``sls`` also returns the physical ``ln_Pi_d`` and
+    ``ln_w0_phys`` (:math:`\ln\sqrt{k/M}`). ``nan`` where a mode does not oscillate.
+    """
+    model = spec if isinstance(spec, str) else spec.model
+    has3 = not isinstance(spec, str) and spec.mode3_idx.size > 0
     lf0, lb0 = theta[:, 0], theta[:, 1]
     lq0 = 0.5 * np.log(_TWO_PI**2 + np.exp(2.0 * lb0))
     ln_n0 = lb0 - lq0
@@ -234,49 +334,101 @@ def _means(theta: NDArray, model: str) -> dict[str, NDArray]:
     if model == "single":
         return out
     half = 0.5 * theta[:, 2]
-    if model == "joint":
-        out["ln_nt"] = ln_n0 + theta[:, 3] - half
-        out["ln_wt"] = ln_w0 + half
-    elif model == "shared":
-        out["ln_nt"] = ln_n0 - half
-        out["ln_wt"] = ln_w0 + half
-    else:  # decrement: n from Pi_T, tensed damped frequency free
-        ln_nt = ln_n0 - half
-        out["ln_nt"] = ln_nt
-        with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if model == "sls":
+            pt = np.expm1(theta[:, 2])
+            kap = [np.ones_like(pt), 1.0 + pt] + ([1.0 + 9.0 * pt] if has3 else [])
+            u = np.exp(theta[:, 3, None])
+            x = layer_root(np.exp(ln_n0)[:, None], u, np.stack(kap, axis=1))
+            ax = np.abs(x)
+            ln_n = np.log(-x.real) - np.log(ax)
+            ln_w = ln_w0[:, None] + np.log(ax)
+            out = {
+                "ln_n0": ln_n[:, 0],
+                "ln_w0": ln_w[:, 0],
+                "ln_nt": ln_n[:, 1],
+                "ln_wt": ln_w[:, 1],
+                "ln_Pi_d": ln_n0,
+                "ln_w0_phys": ln_w0,
+            }
+            if has3:
+                out["ln_r3"] = np.log(ax[:, 2]) - np.log(ax[:, 1])
+            return out
+        if model == "joint":
+            out["ln_nt"] = ln_n0 + theta[:, 3] - half
+            out["ln_wt"] = ln_w0 + half
+        elif model == "shared":
+            out["ln_nt"] = ln_n0 - half
+            out["ln_wt"] = ln_w0 + half
+        else:  # decrement: n from Pi_T, tensed damped frequency free
+            ln_nt = ln_n0 - half
+            out["ln_nt"] = ln_nt
             n2 = np.exp(2.0 * np.minimum(ln_nt, 0.0))
             out["ln_wt"] = theta[:, 3] + math.log(_TWO_PI) - 0.5 * np.log1p(-n2)
+        if has3:  # omega_3^2 / omega_1^2 = (1 + 9 Pi_T) / (1 + Pi_T)
+            pt = np.expm1(theta[:, 2])
+            out["ln_r3"] = 0.5 * (np.log1p(9.0 * pt) - theta[:, 2])
     return out
 
 
-def _pointwise(theta: NDArray, spec: _Spec, m: dict[str, NDArray] | None = None) -> NDArray:
-    r"""Per-tap log-likelihood :math:`t_\nu(y_i \mid \mu_s, S_s + C_i)`, shape (K, N).
+def _tap_terms(
+    theta: NDArray, spec: _Spec, m: dict[str, NDArray] | None = None
+) -> tuple[NDArray, NDArray, NDArray]:
+    r"""Per tap: squared Mahalanobis distance, log determinant of :math:`S_s + C_i`, dimension.
 
-    ``m`` are the state means of ``theta`` if the caller has them already.
+    Shapes (K, N), (K, N), (N,). Tensed taps with a third mode have three coordinates
+    (:func:`mode3_coordinates`; the third scatter is ``sigma_ratio3``), the others two.
     """
-    m = _means(theta, spec.model) if m is None else m
+    m = _means(theta, spec) if m is None else m
     sig2 = _sigmas(theta, spec) ** 2
     keys = (("ln_n0", "ln_w0"), ("ln_nt", "ln_wt"))
-    parts = []
+    m2s, dets = [], []
     for s, (y_n, y_w, c00, c01, c11) in enumerate(spec.taps):
         dn = y_n[None, :] - m[keys[s][0]][:, None]
         dw = y_w[None, :] - m[keys[s][1]][:, None]
         a = c00[None, :] + sig2[:, 2 * s, None]
         c = c11[None, :] + sig2[:, 2 * s + 1, None]
         det = a * c - c01 * c01
-        m2 = (c * dn * dn - 2.0 * c01 * dn * dw + a * dw * dw) / det
-        parts.append(
-            spec.t_const - 0.5 * np.log(det) - 0.5 * (spec.nu + 2) * np.log1p(m2 / spec.nu)
+        m2s.append((c * dn * dn - 2.0 * c01 * dn * dw + a * dw * dw) / det)
+        dets.append(np.log(det))
+    dim = np.full(sum(t[0].size for t in spec.taps), 2)
+    if spec.mode3_idx.size:
+        mu = np.stack([m["ln_nt"], m["ln_wt"], m["ln_r3"]], axis=1)  # (K, 3)
+        s3 = np.stack([sig2[:, 2], sig2[:, 3], theta[:, -1] ** 2], axis=1)
+        cov = spec.c3[None] + s3[:, None, :, None] * np.eye(3)  # (K, N3, 3, 3)
+        diff = spec.y3[None] - mu[:, None, :]
+        chol = np.linalg.cholesky(cov)
+        w = np.linalg.solve(chol, diff[..., None])[..., 0]
+        m2s[1][:, spec.mode3_idx] = np.sum(w * w, axis=-1)
+        dets[1][:, spec.mode3_idx] = 2.0 * np.sum(
+            np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1
         )
-    return np.concatenate(parts, axis=1)
+        dim[spec.taps[0][0].size + spec.mode3_idx] = 3
+    return np.concatenate(m2s, axis=1), np.concatenate(dets, axis=1), dim
+
+
+def _pointwise(theta: NDArray, spec: _Spec, m: dict[str, NDArray] | None = None) -> NDArray:
+    r"""Per-tap log-likelihood :math:`t_\nu(y_i \mid \mu_s, S_s + C_i)`, shape (K, N).
+
+    ``m`` are the state means of ``theta`` if the caller has them already; taps with
+    a third mode enter with three coordinates (:func:`_tap_terms`).
+    """
+    m2, logdet, dim = _tap_terms(theta, spec, m)
+    const = np.where(dim == 3, spec.t3_const, spec.t_const)
+    return const - 0.5 * logdet - 0.5 * (spec.nu + dim) * np.log1p(m2 / spec.nu)
 
 
 def _log_prior(theta: NDArray, spec: _Spec) -> NDArray:
     """Log prior density of rows of theta known to lie in the box."""
-    ls = theta[:, spec.sig :]
-    lp = spec.const + np.sum(ls - 0.5 * np.exp(2.0 * ls) / spec.sig_scale2, axis=1)
+    n3 = 1 if spec.mode3_idx.size else 0
+    ls = theta[:, spec.sig : theta.shape[1] - n3]
+    lp = spec.const + np.sum(ls - 0.5 * np.exp(2.0 * ls) / spec.sig_scale2[: ls.shape[1]], axis=1)
+    if n3:
+        lp = lp - 0.5 * theta[:, -1] ** 2 / spec.sig_scale2[-1]
     if spec.model == "joint":
         lp = lp - 0.5 * (theta[:, 3] / spec.r_sd) ** 2
+    elif spec.model == "sls":
+        lp = lp - 0.5 * ((theta[:, 3] - spec.u_loc) / spec.r_sd) ** 2
     return lp
 
 
@@ -290,9 +442,9 @@ def _log_posterior_factory(spec: _Spec):
         if not ok.any():
             return out
         th = theta[ok]
-        m = _means(th, spec.model)
-        if spec.model != "single":  # the tensed mode must oscillate
-            keep = (m["ln_nt"] < 0) & np.isfinite(m["ln_wt"])
+        m = _means(th, spec)
+        if spec.model != "single":  # every mode must oscillate
+            keep = (m["ln_nt"] < 0) & np.all(np.isfinite(np.stack(list(m.values()))), axis=0)
             ok[ok] = keep
             th, m = th[keep], {k: v[keep] for k, v in m.items()}
         if th.shape[0]:
@@ -303,7 +455,10 @@ def _log_posterior_factory(spec: _Spec):
 
 
 def _initial_theta(
-    relaxed: Sequence[TapEstimate], tensed: Sequence[TapEstimate], spec: _Spec
+    relaxed: Sequence[TapEstimate],
+    tensed: Sequence[TapEstimate],
+    spec: _Spec,
+    layer_u: float = 0.15,
 ) -> NDArray:
     """A start from per-state medians of the tap estimates (clipped into the box)."""
     b0 = float(np.median([t.beta for t in relaxed]))
@@ -325,10 +480,14 @@ def _initial_theta(
             x.append(float(yt[0] - y0[0] + 0.5 * l1p))
         elif spec.model == "decrement":
             x.append(math.log(float(np.median([t.f_hz for t in tensed]))))
-        if len(spec.names) - spec.sig == 4:
+        elif spec.model == "sls":
+            x.append(math.log(layer_u))
+        if spec.sig_cols == (0, 1, 2, 3):
             sig += [spread(tensed, 0), spread(tensed, 1)]
         else:  # one scatter for both states
             sig = [max(sig[0], spread(tensed, 0)), max(sig[1], spread(tensed, 1))]
+        if spec.mode3_idx.size:
+            sig.append(0.005)
     x = np.array(x + sig)
     span = np.where(np.isfinite(spec.hi - spec.lo), spec.hi - spec.lo, 1.0)
     return np.clip(x, spec.lo + 1e-3 * span, spec.hi - 1e-3 * span)
@@ -345,11 +504,11 @@ def _derived(samples: NDArray, spec: _Spec) -> dict[str, NDArray]:
     """Posterior variables from sampled parameters, shape (chains, draws, d)."""
     shape = samples.shape[:2]
     th = samples.reshape(-1, samples.shape[-1])
-    m = _means(th, spec.model)
+    m = _means(th, spec)
     n0, w0, b0, f0 = _to_physical(m["ln_n0"], m["ln_w0"])
     sg = _sigmas(th, spec)
     out = {
-        "Pi_d": n0,
+        "Pi_d": np.exp(m["ln_Pi_d"]) if spec.model == "sls" else n0,
         "beta_0": b0,
         "f_0": f0,
         "n_0": n0,
@@ -361,9 +520,10 @@ def _derived(samples: NDArray, spec: _Spec) -> dict[str, NDArray]:
         nt, wt, bt, ft = _to_physical(m["ln_nt"], m["ln_wt"])
         pt_freq = wt**2 / w0**2 - 1.0
         pt_dec = n0**2 / nt**2 - 1.0
+        pt = {"decrement": pt_dec, "sls": np.expm1(th[:, 2])}.get(spec.model, pt_freq)
         out.update(
             {
-                "Pi_T": pt_dec if spec.model == "decrement" else pt_freq,
+                "Pi_T": pt,
                 "Pi_T_decrement": pt_dec,
                 "Pi_T_frequency": pt_freq,
                 "r_alpha": (nt * wt) / (n0 * w0),
@@ -375,6 +535,13 @@ def _derived(samples: NDArray, spec: _Spec) -> dict[str, NDArray]:
                 "sigma_omega_tensed": sg[:, 3],
             }
         )
+        if spec.mode3_idx.size:
+            out["sigma_ratio3"] = np.abs(th[:, -1])
+            out["omega3_ratio"] = np.exp(m["ln_r3"])
+        if spec.model == "sls":
+            u = np.exp(th[:, 3])
+            out["layer_u"] = u
+            out["B_s"] = u / np.exp(m["ln_w0_phys"])
     return {k: v.reshape(shape) for k, v in out.items()}
 
 
@@ -382,12 +549,13 @@ def _predictive(samples: NDArray, spec: _Spec, gen: np.random.Generator) -> dict
     r"""Posterior predictive: a new tap per state, and a replicate of every tap's estimate.
 
     A new tap: :math:`y \sim t_\nu(\mu_s, S_s)`; a replicate of tap ``i``:
-    :math:`y_i^{rep} \sim t_\nu(\mu_s, S_s + C_i)` (the likelihood's own form).
+    :math:`y_i^{rep} \sim t_\nu(\mu_s, S_s + C_i)` (the likelihood's own form, in the
+    two coordinates of mode 1).
     """
     shape = samples.shape[:2]
     th = samples.reshape(-1, samples.shape[-1])
     K = th.shape[0]
-    m = _means(th, spec.model)
+    m = _means(th, spec)
     sg = _sigmas(th, spec)
     keys = (("ln_n0", "ln_w0"), ("ln_nt", "ln_wt"))
     out: dict[str, NDArray] = {}

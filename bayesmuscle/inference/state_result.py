@@ -15,7 +15,64 @@ from ..errors import InputError
 from .sampling import Diagnostics, Summary, diagnostics_of, load_netcdf, save_netcdf, summarize
 from .tap_estimate import TapEstimate
 
-__all__ = ["StateResult", "load_state_result", "save_state_result"]
+__all__ = ["OUTLIER_P", "StateResult", "TapUse", "load_state_result", "save_state_result"]
+
+#: A tap whose distance from its state's fit has a posterior predictive tail
+#: probability below this is reported as an outlier (with 16 taps, a tap of the
+#: model itself is reported in about 1.6 % of muscles).
+OUTLIER_P = 1e-3
+
+
+class TapUse(NamedTuple):
+    r"""How one tap entered the state: its tap model, QC flags, use and fit.
+
+    Attributes
+    ----------
+    state : str
+        ``"relaxed"`` or ``"tensed"``.
+    source : str
+        The tap's file name or label.
+    tap_model : str
+        The tap model stage 1 chose.
+    flags, reasons : tuple of str
+        QC flags of the tap and their reasons.
+    used : bool
+        Whether the tap entered the state (flagged taps are left out).
+    mode3 : bool
+        Whether its third mode entered the state likelihood.
+    beta, f_hz : float
+        The tap's own decrement and damped frequency [Hz] (stage 1).
+    p_value : float or None
+        Posterior predictive tail probability of the tap's distance from its state
+        (used taps): the posterior mean of :math:`P(F_{D,\nu} > m_i^2 / D)`, ``m_i``
+        the Mahalanobis distance under :math:`S_s + C_i`, ``D`` its coordinates.
+    pareto_k : float or None
+        PSIS-LOO Pareto k of the tap (above 0.7: the tap alone shapes the fit).
+    """
+
+    state: str
+    source: str
+    tap_model: str
+    flags: tuple[str, ...]
+    reasons: tuple[str, ...]
+    used: bool
+    mode3: bool
+    beta: float
+    f_hz: float
+    p_value: float | None = None
+    pareto_k: float | None = None
+
+    @property
+    def outlier(self) -> bool:
+        """Used, and its tail probability below :data:`OUTLIER_P`."""
+        return self.used and self.p_value is not None and self.p_value < OUTLIER_P
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON object of one tap."""
+        d = self._asdict()
+        d["flags"], d["reasons"] = list(self.flags), list(self.reasons)
+        d["outlier"] = self.outlier
+        return d
 
 
 class StateResult(NamedTuple):
@@ -24,7 +81,8 @@ class StateResult(NamedTuple):
     Attributes
     ----------
     model : str
-        ``"joint"``, ``"shared"`` or ``"decrement"``.
+        ``"joint"``, ``"shared"``, ``"decrement"`` or ``"sls"`` (the model fitted; with
+        ``"auto"`` the one chosen).
     idata : arviz.InferenceData
         ``posterior`` (``Pi_d``, ``Pi_T``, ``Pi_T_decrement``, ``Pi_T_frequency``,
         ``r_alpha``, ``beta_0``, ``beta``, ``f_0``, ``f`` [Hz], ``n_0``, ``n``,
@@ -43,6 +101,13 @@ class StateResult(NamedTuple):
         ELPD (LOO) of each model, when the models were compared.
     seed : int or None
         Seed of the run (if given as an int).
+    taps : tuple of TapUse
+        Every readable tap: its tap model, QC flags, whether it was used, and its
+        outlier check.
+    requested_model : str or None
+        The model asked for (``"auto"`` when ``model`` was chosen by LOO).
+    auto_loo : dict of str to float or None
+        ELPD (LOO) of the candidates ``"auto"`` chose among.
     """
 
     model: str
@@ -54,6 +119,19 @@ class StateResult(NamedTuple):
     rejected: tuple[tuple[str, str], ...] = ()
     loo: dict[str, float] | None = None
     seed: int | None = None
+    taps: tuple[TapUse, ...] = ()
+    requested_model: str | None = None
+    auto_loo: dict[str, float] | None = None
+
+    @property
+    def excluded(self) -> tuple[TapUse, ...]:
+        """Taps left out of the state because QC flagged them."""
+        return tuple(t for t in self.taps if not t.used)
+
+    @property
+    def outliers(self) -> tuple[TapUse, ...]:
+        """Used taps far from their state's fit (:data:`OUTLIER_P`)."""
+        return tuple(t for t in self.taps if t.outlier)
 
     @property
     def converged(self) -> bool:
@@ -98,7 +176,42 @@ class StateResult(NamedTuple):
             "diagnostics": self.diagnostics.to_dict(),
             "rejected": [{"file": f, "error": e} for f, e in self.rejected],
         }
+        out.update(self._extra_dict())
         return out
+
+    def _extra_dict(self) -> dict[str, Any]:
+        """Fields of the tap model family and the exact layer (two-state models)."""
+        post = self.idata.posterior
+        layer = None
+        if self.model == "sls":
+            layer = {
+                "B_ms": summarize(post["B_s"].values * 1e3).to_dict(),
+                "u": summarize(post["layer_u"].values).to_dict(),
+            }
+        return {
+            "model_requested": self.requested_model or self.model,
+            "auto": (
+                None
+                if self.auto_loo is None
+                else {"criterion": "loo", "elpd": dict(self.auto_loo), "chosen": self.model}
+            ),
+            "layer": layer,
+            "mode3_taps": sum(t.mode3 for t in self.taps),
+            "taps": [t.to_dict() for t in self.taps],
+            "excluded": [
+                {
+                    "state": t.state,
+                    "file": t.source,
+                    "flags": list(t.flags),
+                    "reasons": list(t.reasons),
+                }
+                for t in self.excluded
+            ],
+            "outliers": [
+                {"state": t.state, "file": t.source, "p_value": t.p_value, "pareto_k": t.pareto_k}
+                for t in self.outliers
+            ],
+        }
 
 
 _SUMMARY_VARS = (
@@ -126,6 +239,11 @@ def save_state_result(result: StateResult, path: str | os.PathLike[str]) -> Path
             for s, ts in (("relaxed", result.relaxed), ("tensed", result.tensed))
         }
     )
+    idata.posterior.attrs["tap_use"] = json.dumps([t._asdict() for t in result.taps])
+    if result.requested_model is not None:
+        idata.posterior.attrs["requested_model"] = result.requested_model
+    if result.auto_loo is not None:
+        idata.posterior.attrs["auto_loo"] = json.dumps(result.auto_loo)
     return save_netcdf(idata, path)
 
 
@@ -136,11 +254,28 @@ def _est_to_dict(t: TapEstimate) -> dict[str, Any]:
         "cov": t.cov.tolist(),
         "beta": t.beta,
         "f_hz": t.f_hz,
+        "extra_names": list(t.extra_names),
+        "mean_full": None if t.mean_full is None else np.asarray(t.mean_full).tolist(),
+        "cov_full": None if t.cov_full is None else np.asarray(t.cov_full).tolist(),
+        "tap_model": t.tap_model,
+        "flags": list(t.flags),
+        "reasons": list(t.reasons),
     }
 
 
 def _est_from_dict(d: Mapping[str, Any]) -> TapEstimate:
-    return TapEstimate(d["source"], np.array(d["mean"]), np.array(d["cov"]), d["beta"], d["f_hz"])
+    base = TapEstimate(d["source"], np.array(d["mean"]), np.array(d["cov"]), d["beta"], d["f_hz"])
+    if "tap_model" not in d:  # written before the tap model family
+        return base
+    full = d.get("mean_full"), d.get("cov_full")
+    return base._replace(
+        extra_names=tuple(d.get("extra_names", ())),
+        mean_full=None if full[0] is None else np.array(full[0]),
+        cov_full=None if full[1] is None else np.array(full[1]),
+        tap_model=d["tap_model"],
+        flags=tuple(d.get("flags", ())),
+        reasons=tuple(d.get("reasons", ())),
+    )
 
 
 def load_state_result(path: str | os.PathLike[str]) -> StateResult:
@@ -164,4 +299,10 @@ def load_state_result(path: str | os.PathLike[str]) -> StateResult:
         tuple(tuple(x) for x in json.loads(attrs.get("rejected", "[]"))),
         loo,
         None if seed < 0 else seed,
+        tuple(
+            TapUse(**{**u, "flags": tuple(u["flags"]), "reasons": tuple(u["reasons"])})
+            for u in json.loads(attrs.get("tap_use", "[]"))
+        ),
+        attrs.get("requested_model"),
+        json.loads(attrs["auto_loo"]) if "auto_loo" in attrs else None,
     )

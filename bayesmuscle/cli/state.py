@@ -36,8 +36,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="posterior of Pi_d and Pi_T from relaxed and tensed multiscans",
         description="Muscle state from a relaxed and a tensed multiscan (tap CSVs): the "
         "posterior of the damping complex Pi_d and the tension complex Pi_T with 95 %% "
-        "intervals, the tap scatter modelled hierarchically, and (by default) the three "
-        "models compared by LOO.",
+        "intervals, the tap scatter modelled hierarchically, and (by default) the "
+        "models compared by LOO. The default model 'auto' fits 'joint' and 'sls' (the "
+        "exact three-element layer) and keeps the one with the better LOO; taps that the "
+        "quality checks flag are left out (listed with their reasons), and a tensed tap's "
+        "third mode, where its tap model has one, informs Pi_T through its frequency ratio.",
         epilog=example(
             "bayesmuscle state --relaxed data/example/relaxed_*.csv "
             "--tensed data/example/tensed_*.csv --seed 1 --json"
@@ -49,9 +52,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--model",
         choices=STATE_MODELS,
-        default="joint",
+        default="auto",
         metavar="MODEL",
-        help="state model: %(choices)s (default joint)",
+        help="state model: %(choices)s (default auto: joint or sls, by LOO)",
+    )
+    p.add_argument(
+        "--keep-flagged",
+        dest="exclude_flagged",
+        action="store_false",
+        help="use the taps the quality checks flag as well (default: leave them out)",
+    )
+    p.add_argument(
+        "--no-mode3",
+        dest="mode3",
+        action="store_false",
+        help="do not use the tensed taps' third mode",
     )
     p.add_argument(
         "--no-loo",
@@ -123,6 +138,8 @@ def run(args: argparse.Namespace) -> int:
             compare=args.loo,
             tap_duration_s=tap_s,
             rng=args.seed,
+            exclude_flagged=args.exclude_flagged,
+            mode3=args.mode3,
         )
     if save is not None:
         save_state_result(result, save)
@@ -152,9 +169,12 @@ def run(args: argparse.Namespace) -> int:
         for st in ("relaxed", "tensed"):
             rows.append((f"{st} beta", summary_text(out_dict[st]["beta"])))
             rows.append((f"{st} f_hz", summary_text(out_dict[st]["f_hz"])))
+        if out_dict.get("layer"):
+            rows.append(("layer B [ms]", summary_text(out_dict["layer"]["B_ms"])))
+        chosen = f"{result.model} model" + (" (auto)" if result.auto_loo else "")
         print(
-            f"Muscle state ({result.model} model; {len(result.relaxed)} relaxed, "
-            f"{len(result.tensed)} tensed taps)"
+            f"Muscle state ({chosen}; {len(result.relaxed)} relaxed, "
+            f"{len(result.tensed)} tensed taps; third mode used in {out_dict['mode3_taps']})"
         )
         print(format_table(rows, ["quantity", "mean ± sd [95 % HDI]"]))
         if result.loo:
@@ -165,6 +185,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"converged: {'yes' if d.converged else 'NO (' + '; '.join(d.reasons) + ')'}")
         for f, e in result.rejected:
             print(f"rejected {f}: {e}")
+        for t in result.excluded:
+            print(f"left out {t.source} ({t.state}): {'; '.join(t.reasons)}")
+        for t in result.outliers:
+            print(f"outlier {t.source} ({t.state}): tail probability {t.p_value:.1e}")
     for w in caught:
         if not args.json:
             print(f"warning: {w.message}")

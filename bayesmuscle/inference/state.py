@@ -14,7 +14,22 @@ Two stages (the choice, and why)
     tested against the exact per-tap marginal likelihoods integrated numerically
     (``tests/inference/test_state.py``). Device exports (per-tap F and D, no
     signal) enter stage 2 the same way, with :math:`C_i` the rounding variance of the
-    exported values (:func:`estimates_from_device`).
+    exported values (:func:`estimates_from_device`). Stage 1 chooses each tap's model
+    from the tap model family (third mode, relaxation, creep, AR(1) noise) and
+    carries the third mode's frequency where the tap has one; stage 2 uses it.
+
+Quality control and robustness
+    Taps flagged by stage 1's checks (the device's categories: insufficient
+    oscillation, probe jump-off, excessive noise) are left out while two unflagged
+    taps remain in their state, and listed with their reasons (``TapUse``). Every
+    used tap gets an outlier check (posterior predictive tail probability of its
+    distance from the state, and its PSIS-LOO Pareto k); the Student-t tap scatter
+    bounds the pull of any one tap (a tap placed elsewhere is not flagged by QC but
+    is down-weighted by the scatter and reported as an outlier).
+
+Choice of model
+    ``model="auto"`` fits ``joint`` and ``sls`` and keeps the one with the higher LOO
+    ELPD; ``bayesmuscle state`` does this by default.
 
 Models, priors and the tap likelihood: :mod:`bayesmuscle.inference.state_models`;
 the result, its JSON and its file: :mod:`bayesmuscle.inference.state_result`; the

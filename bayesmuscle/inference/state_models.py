@@ -12,6 +12,17 @@ Tap scatter (hierarchical, robust)
     Student-t and a much narrower Gaussian approximated by a Student-t of the summed
     scale).
 
+Third mode (PHYSICS.md section 7)
+    A tensed tap whose stage-1 model has a third mode adds the coordinate
+    :math:`\ln\rho_i = \ln(\omega_{n3,i}/\omega_{n,i})` (:func:`mode3_coordinates`,
+    with its covariance from the tap's joint Laplace approximation). The string gives
+    :math:`\rho^2 = (1 + 9\Pi_T)/(1 + \Pi_T)`, so this ratio measures ``Pi_T`` within
+    the tap, free of the relaxed state and of the tap-to-tap frequency scatter, which
+    moves both modes alike. Such a tap enters with a trivariate Student-t, the third
+    scatter :math:`\sigma_\rho` half-normal with scale 0.02 (sampled signed, as its
+    posterior often reaches 0). Every model uses the same coordinates, so LOO
+    comparisons stay on the same data.
+
 State means (PHYSICS.md section 2; issue models)
     Relaxed: :math:`n_0 = \Pi_d`, :math:`\omega_0 = 2\pi f_0/\sqrt{1 - n_0^2}`.
     Tensed, with :math:`s = \sqrt{1 + \Pi_T}`:
@@ -25,8 +36,19 @@ State means (PHYSICS.md section 2; issue models)
       frequencies both inform ``Pi_T``.
     * ``decrement``: the paper's recipe (eqs. 19-20, exact form): :math:`n = \Pi_d /
       s`, the tensed frequency free, so only decrements inform ``Pi_T``.
+    * ``sls``: the exact three-element layer (:mod:`~bayesmuscle.inference.state_layer`)
+      instead of its small-``B`` expansion. Parameters: ``f0_hz`` and ``beta_0`` of the
+      physical second-order mode (so :math:`\Pi_d = d/(2\sqrt{Mk})` and
+      :math:`\omega_0 = \sqrt{k/M}` with the physical ``M`` and ``d``), ``Pi_T = K_T /
+      k`` and :math:`u = B\omega_0`. Each state's mean (and the third mode's ratio) is
+      the oscillating root of the layer's cubic with :math:`\kappa = 1 + j^2\Pi_T`; the
+      effective damping falls with frequency, so the layer itself makes
+      :math:`r_\alpha < 1` and biases the frequency ratio by the frequency-dependent
+      effective mass. ``sls`` has no free ``r_alpha``: as ``B -> 0`` it is ``shared``
+      (``joint`` at :math:`r_\alpha = 1`); a muscle whose damping changes for another
+      reason is told apart by LOO against ``joint``.
 
-    All three model the same data (both coordinates of every tap), so their
+    All the models use the same data (both coordinates of every tap), so their
     pointwise log-likelihoods are comparable by LOO. ``joint`` and ``decrement`` are
     two parametrisations of the same likelihood (each state's mean free) and differ
     in their priors and in which number they call ``Pi_T``; ``shared`` is the
@@ -41,7 +63,8 @@ Priors (:class:`StatePrior`)
     "tensed" recording is less tense, and are allowed so that the estimator is not
     biased near 0); :math:`\ln r_\alpha \sim N(0, 0.3^2)`; tensed frequency (decrement
     model) log-uniform on [6, 60] Hz; scatter sds half-normal with scales 0.1 (n) and
-    0.05 (omega) on the log scale (device tap-to-tap CVs are 3-11 %).
+    0.05 (omega) on the log scale (device tap-to-tap CVs are 3-11 %); ``sls``:
+    :math:`\ln u \sim N(\ln 0.1, 1)`.
 
 """
 

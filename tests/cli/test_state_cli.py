@@ -47,14 +47,17 @@ def test_json_contract(scan_dir, tmp_path, capsys):
     )
     out = json.loads(capsys.readouterr().out)
     assert code == 0
-    assert out["model"] == "joint"
+    assert out["model"] in ("joint", "sls") and out["model_requested"] == "auto"
+    assert out["model"] == max(out["auto"]["elpd"], key=out["auto"]["elpd"].get)
+    assert len(out["taps"]) == 8 and all(t["used"] for t in out["taps"])
+    assert out["excluded"] == [] and isinstance(out["outliers"], list)
     for key in ("Pi_d", "Pi_T", "Pi_T_decrement", "r_alpha"):
         assert set(out[key]) == SUMMARY_KEYS
     for st, k in (("relaxed", 4), ("tensed", 4)):
         assert set(out[st]["beta"]) == SUMMARY_KEYS
         assert set(out[st]["f_hz"]) == SUMMARY_KEYS
         assert out[st]["n_taps"] == k
-    assert set(out["loo"]) == {"joint", "shared", "decrement"}
+    assert set(out["loo"]) == {"joint", "shared", "decrement", "sls"}
     assert {"ess_bulk_min", "rhat_max", "converged"} <= set(out["diagnostics"])
     assert out["rejected"][0]["file"] == str(bad)
     assert out["Pi_T"]["hdi95"][0] < 1.5 < out["Pi_T"]["hdi95"][1]

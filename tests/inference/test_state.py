@@ -107,7 +107,7 @@ def test_recovers_the_simulated_state(paper_muscle, joint_result):
 
 
 def test_loo_compares_the_three_models(joint_result):
-    assert set(joint_result.loo) == {"joint", "shared", "decrement"}
+    assert set(joint_result.loo) == {"joint", "shared", "decrement", "sls"}
     # the paper's model is true here: the restricted model is not worse by more than noise
     assert joint_result.loo["shared"] > joint_result.loo["joint"] - 2.0
 

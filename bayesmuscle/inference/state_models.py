@@ -19,9 +19,8 @@ Third mode (PHYSICS.md section 7)
     :math:`\rho^2 = (1 + 9\Pi_T)/(1 + \Pi_T)`, so this ratio measures ``Pi_T`` within
     the tap, free of the relaxed state and of the tap-to-tap frequency scatter, which
     moves both modes alike. Such a tap enters with a trivariate Student-t, the third
-    scatter :math:`\sigma_\rho` half-normal with scale 0.02 (sampled signed, as its
-    posterior often reaches 0). Every model uses the same coordinates, so LOO
-    comparisons stay on the same data.
+    scatter :math:`\sigma_\rho` with a gamma prior (shape 2, mean 0.02). Every model
+    uses the same coordinates, so LOO comparisons stay on the same data.
 
 State means (PHYSICS.md section 2; issue models)
     Relaxed: :math:`n_0 = \Pi_d`, :math:`\omega_0 = 2\pi f_0/\sqrt{1 - n_0^2}`.
@@ -64,7 +63,7 @@ Priors (:class:`StatePrior`)
     biased near 0); :math:`\ln r_\alpha \sim N(0, 0.3^2)`; tensed frequency (decrement
     model) log-uniform on [6, 60] Hz; scatter sds half-normal with scales 0.1 (n) and
     0.05 (omega) on the log scale (device tap-to-tap CVs are 3-11 %); ``sls``:
-    :math:`\ln u \sim N(\ln 0.1, 1)`.
+    :math:`u \sim \mathrm{Gamma}(2, 0.075)`.
 
 """
 
@@ -129,15 +128,17 @@ class StatePrior:
         ``omega_n``.
     nu : float, default 4
         Degrees of freedom of the Student-t tap scatter.
-    scatter_ratio3_scale : float, default 0.02
-        Scale of the half-normal prior of the tap scatter of the log frequency ratio
-        of mode 3 to mode 1 (tensed taps with a third mode).
-    layer_u_median, layer_u_log_sd : float, default 0.1, 1.0
+    scatter_ratio3_scale : float, default 0.01
+        Scale of the gamma prior (shape 2; mean 0.02, density vanishing at 0 like
+        ``layer_u``'s) of the tap scatter of the log frequency ratio of mode 3 to
+        mode 1 (tensed taps with a third mode).
+    layer_u_scale : float, default 0.075
         ``sls``: :math:`u = B\omega_0` (the layer's relaxation time in units of
-        :math:`1/\omega_0`) is log-normal with this median and log-scale sd (95 %
-        within 0.014-0.71; its density vanishes at ``u = 0``, where the data of a
-        muscle without a visible layer leave it, so that the posterior follows the
-        prior there instead of piling up on a bound); box ``[1e-6, 1]``.
+        :math:`1/\omega_0`) has the gamma prior of shape 2 and this scale (mean 0.15,
+        95 % below 0.36): its density vanishes linearly at ``u = 0``, where the data
+        of a muscle without a visible layer leave it, so that the posterior neither
+        piles up on the bound nor has the steep one-sided wall a log scale would
+        give it; box ``[0, 1.5]``.
     """
 
     f0_hz: tuple[float, float] = (MIN_FREQUENCY_HZ, MAX_FREQUENCY_HZ)
@@ -147,9 +148,8 @@ class StatePrior:
     scatter_n_scale: float = 0.1
     scatter_omega_scale: float = 0.05
     nu: float = 4.0
-    scatter_ratio3_scale: float = 0.02
-    layer_u_median: float = 0.1
-    layer_u_log_sd: float = 1.0
+    scatter_ratio3_scale: float = 0.01
+    layer_u_scale: float = 0.075
 
     def __post_init__(self) -> None:
         for name in ("f0_hz", "beta_0", "log1p_Pi_T"):
@@ -165,8 +165,7 @@ class StatePrior:
             "scatter_omega_scale",
             "nu",
             "scatter_ratio3_scale",
-            "layer_u_median",
-            "layer_u_log_sd",
+            "layer_u_scale",
         ):
             if not (getattr(self, name) > 0 and math.isfinite(getattr(self, name))):
                 raise ValueError(f"{name} must be positive")
@@ -189,7 +188,7 @@ def _names(model: str, shared_scatter: bool = False, mode3: bool = False) -> tup
         "joint": ("log_r_alpha",),
         "shared": (),
         "decrement": ("log_f_t_hz",),
-        "sls": ("log_layer_u",),
+        "sls": ("layer_u",),
     }[model]
     scatter: tuple[str, ...] = (
         ("log_sigma_n", "log_sigma_omega")
@@ -201,8 +200,8 @@ def _names(model: str, shared_scatter: bool = False, mode3: bool = False) -> tup
             "log_sigma_omega_tensed",
         )
     )
-    if mode3:  # signed: sigma_ratio3 = |s| (its posterior often reaches 0)
-        scatter = (*scatter, "sigma_ratio3_signed")
+    if mode3:  # on its own scale: its posterior often reaches 0 (gamma prior)
+        scatter = (*scatter, "sigma_ratio3")
     return ("log_f0_hz", "log_beta_0", "log1p_Pi_T", *third, *scatter)
 
 
@@ -214,7 +213,7 @@ class _Spec(NamedTuple):
     lo: NDArray  # box bounds of theta (-inf/inf where unbounded)
     hi: NDArray
     const: float  # log normalising constants of the priors
-    r_sd: float  # sd of the normal prior of ln r_alpha (joint), of ln u (sls)
+    r_sd: float  # sd of the normal prior of ln r_alpha (joint); scale of u's prior (sls)
     sig: int  # index of the first ln sigma
     sig_scale2: NDArray  # squared half-normal scales of the sigmas
     sig_cols: tuple[int, ...]  # columns of (n, omega) scatter of each state in the block
@@ -229,7 +228,6 @@ class _Spec(NamedTuple):
     y3: NDArray = np.zeros((0, 3))
     c3: NDArray = np.zeros((0, 3, 3))
     t3_const: float = 0.0
-    u_loc: float = 0.0  # ln of the median of u (sls)
 
 
 def mode3_coordinates(est: TapEstimate) -> tuple[NDArray, NDArray] | None:
@@ -287,17 +285,18 @@ def _compile(
             lo[3], hi[3] = lf
             const -= math.log(lf[1] - lf[0])
             sig = 4
-        elif model == "sls":  # ln u ~ N(ln median, sd^2)
-            lo[3], hi[3] = math.log(1e-6), 0.0
-            const -= math.log(prior.layer_u_log_sd * math.sqrt(_TWO_PI))
+        elif model == "sls":  # u ~ Gamma(2, scale): u exp(-u / scale) / scale^2
+            lo[3], hi[3] = 0.0, 1.5
+            const -= 2.0 * math.log(prior.layer_u_scale)
             sig = 4
     n_sig = d - sig - (1 if idx3.size else 0)
-    scales = [prior.scatter_n_scale, prior.scatter_omega_scale] * (n_sig // 2)
-    if idx3.size:
-        scales.append(prior.scatter_ratio3_scale)
-    sc = np.array(scales)
+    sc = np.array([prior.scatter_n_scale, prior.scatter_omega_scale] * (n_sig // 2))
     lo[sig:], hi[sig:] = math.log(1e-5), math.log(2.0)
     const += float(np.sum(math.log(2 / math.sqrt(_TWO_PI)) - np.log(sc)))
+    if idx3.size:  # sigma ~ Gamma(2, scale): sigma exp(-sigma / scale) / scale^2
+        lo[-1], hi[-1] = 0.0, 0.5
+        const -= 2.0 * math.log(prior.scatter_ratio3_scale)
+        sc = np.append(sc, prior.scatter_ratio3_scale)
     nu = prior.nu
     t_const = gammaln((nu + 2) / 2) - gammaln(nu / 2) - math.log(nu * math.pi)
     t3_const = gammaln((nu + 3) / 2) - gammaln(nu / 2) - 1.5 * math.log(nu * math.pi)
@@ -319,7 +318,7 @@ def _compile(
         lo,
         hi,
         const,
-        prior.layer_u_log_sd if model == "sls" else prior.r_alpha_log_sd,
+        prior.layer_u_scale if model == "sls" else prior.r_alpha_log_sd,
         sig,
         sc**2,
         sig_cols,
@@ -331,7 +330,6 @@ def _compile(
         y3,
         c3,
         t3_const,
-        math.log(prior.layer_u_median),
     )
 
 
@@ -361,8 +359,7 @@ def _means(theta: NDArray, spec: _Spec | str) -> dict[str, NDArray]:
         if model == "sls":
             pt = np.expm1(theta[:, 2])
             kap = [np.ones_like(pt), 1.0 + pt] + ([1.0 + 9.0 * pt] if has3 else [])
-            u = np.exp(theta[:, 3, None])
-            x = layer_root(np.exp(ln_n0)[:, None], u, np.stack(kap, axis=1))
+            x = layer_root(np.exp(ln_n0)[:, None], theta[:, 3, None], np.stack(kap, axis=1))
             ax = np.abs(x)
             ln_n = np.log(-x.real) - np.log(ax)
             ln_w = ln_w0[:, None] + np.log(ax)
@@ -447,11 +444,13 @@ def _log_prior(theta: NDArray, spec: _Spec) -> NDArray:
     ls = theta[:, spec.sig : theta.shape[1] - n3]
     lp = spec.const + np.sum(ls - 0.5 * np.exp(2.0 * ls) / spec.sig_scale2[: ls.shape[1]], axis=1)
     if n3:
-        lp = lp - 0.5 * theta[:, -1] ** 2 / spec.sig_scale2[-1]
+        with np.errstate(divide="ignore"):
+            lp = lp + np.log(theta[:, -1]) - theta[:, -1] / math.sqrt(spec.sig_scale2[-1])
     if spec.model == "joint":
         lp = lp - 0.5 * (theta[:, 3] / spec.r_sd) ** 2
     elif spec.model == "sls":
-        lp = lp - 0.5 * ((theta[:, 3] - spec.u_loc) / spec.r_sd) ** 2
+        with np.errstate(divide="ignore"):
+            lp = lp + np.log(theta[:, 3]) - theta[:, 3] / spec.r_sd
     return lp
 
 
@@ -504,7 +503,7 @@ def _initial_theta(
         elif spec.model == "decrement":
             x.append(math.log(float(np.median([t.f_hz for t in tensed]))))
         elif spec.model == "sls":
-            x.append(math.log(layer_u))
+            x.append(layer_u)
         if spec.sig_cols == (0, 1, 2, 3):
             sig += [spread(tensed, 0), spread(tensed, 1)]
         else:  # one scatter for both states
@@ -559,10 +558,10 @@ def _derived(samples: NDArray, spec: _Spec) -> dict[str, NDArray]:
             }
         )
         if spec.mode3_idx.size:
-            out["sigma_ratio3"] = np.abs(th[:, -1])
+            out["sigma_ratio3"] = th[:, -1]
             out["omega3_ratio"] = np.exp(m["ln_r3"])
         if spec.model == "sls":
-            u = np.exp(th[:, 3])
+            u = th[:, 3]
             out["layer_u"] = u
             out["B_s"] = u / np.exp(m["ln_w0_phys"])
     return {k: v.reshape(shape) for k, v in out.items()}

@@ -88,16 +88,16 @@ def test_sls_reduces_to_joint_and_shared_as_B_vanishes():
     joint = _compile(est_r, est_t, "joint", StatePrior())
     m_sh = _means(np.delete(theta, 3, axis=1), shared)
     m_j = _means(theta, joint)  # ln r_alpha = 0
-    for ln_u, tol in ((math.log(1e-9), 1e-12), (math.log(1e-4), SMALL_B_TOL)):
+    for u, tol in ((1e-9, 1e-12), (1e-4, SMALL_B_TOL)):
         th = theta.copy()
-        th[0, 3] = ln_u
+        th[0, 3] = u
         m_s = _means(th, sls)
         for k in ("ln_n0", "ln_w0", "ln_nt", "ln_wt"):
             assert m_s[k][0] == pytest.approx(m_sh[k][0], rel=tol, abs=tol)
             assert m_s[k][0] == pytest.approx(m_j[k][0], rel=tol, abs=tol)
     # ... and moves away from them with a visible layer
     th = theta.copy()
-    th[0, 3] = math.log(0.3)
+    th[0, 3] = 0.3
     assert abs(_means(th, sls)["ln_n0"][0] - m_sh["ln_n0"][0]) > 0.01
 
 

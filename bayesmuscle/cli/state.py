@@ -37,8 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Muscle state from a relaxed and a tensed multiscan (tap CSVs): the "
         "posterior of the damping complex Pi_d and the tension complex Pi_T with 95 %% "
         "intervals, the tap scatter modelled hierarchically, and (by default) the "
-        "models compared by LOO. The default model 'auto' fits 'joint' and 'sls' (the "
-        "exact three-element layer) and keeps the one with the better LOO; taps that the "
+        "models compared by LOO. The default model 'auto' fits 'sls' (the exact "
+        "three-element layer) and 'joint' and keeps 'sls' unless LOO prefers 'joint' by "
+        "more than 2; taps that the "
         "quality checks flag are left out (listed with their reasons), and a tensed tap's "
         "third mode, where its tap model has one, informs Pi_T through its frequency ratio.",
         epilog=example(
@@ -54,7 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=STATE_MODELS,
         default="auto",
         metavar="MODEL",
-        help="state model: %(choices)s (default auto: joint or sls, by LOO)",
+        help="state model: %(choices)s (default auto: sls, or joint where LOO clearly prefers it)",
     )
     p.add_argument(
         "--keep-flagged",

@@ -28,8 +28,9 @@ Quality control and robustness
     is down-weighted by the scatter and reported as an outlier).
 
 Choice of model
-    ``model="auto"`` fits ``joint`` and ``sls`` and keeps the one with the higher LOO
-    ELPD; ``bayesmuscle state`` does this by default.
+    ``model="auto"`` fits ``joint`` and ``sls`` and keeps ``sls`` unless ``joint``'s LOO
+    ELPD is higher by more than 2 (a decay-rate change the layer cannot explain);
+    ``bayesmuscle state`` does this by default.
 
 Models, priors and the tap likelihood: :mod:`bayesmuscle.inference.state_models`;
 the result, its JSON and its file: :mod:`bayesmuscle.inference.state_result`; the
@@ -68,6 +69,7 @@ from .sampling import (
 )
 from .state_models import (
     AUTO_CANDIDATES,
+    AUTO_ELPD_MARGIN,
     FIT_MODELS,
     MIN_TAPS_PER_STATE_SCATTER,
     MODELS,
@@ -233,9 +235,10 @@ def analyze_state(
         in ``rejected`` with the problem.
     model : {"joint", "shared", "decrement", "sls", "auto"}, default "joint"
         Muscle-level model (:mod:`~bayesmuscle.inference.state_models`); ``"auto"``
-        fits :data:`~bayesmuscle.inference.state_models.AUTO_CANDIDATES` and keeps
-        the one with the best LOO ELPD (``requested_model`` then says ``"auto"``,
-        ``auto_loo`` gives the ELPDs).
+        fits ``joint`` and ``sls`` and keeps ``sls`` unless ``joint``'s LOO ELPD is
+        higher by more than
+        :data:`~bayesmuscle.inference.state_models.AUTO_ELPD_MARGIN` (``requested_model``
+        then says ``"auto"``, ``auto_loo`` gives the ELPDs).
     prior : StatePrior, optional
     tap_prior : TapPrior, optional
         Search box of stage 1.
@@ -302,7 +305,7 @@ def analyze_state(
     chosen = model
     if model == "auto":
         auto_loo = {m: elpd[m] for m in AUTO_CANDIDATES}
-        chosen = max(AUTO_CANDIDATES, key=lambda m: auto_loo[m])
+        chosen = "joint" if auto_loo["joint"] > auto_loo["sls"] + AUTO_ELPD_MARGIN else "sls"
     idata, diag, spec, samples = fits[chosen]
     loo = {m: elpd[m] for m in FIT_MODELS} if compare else None
     if loo is not None:

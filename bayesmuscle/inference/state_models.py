@@ -85,6 +85,7 @@ from .tap_estimate import TapEstimate
 
 __all__ = [
     "AUTO_CANDIDATES",
+    "AUTO_ELPD_MARGIN",
     "FIT_MODELS",
     "MIN_TAPS_PER_STATE_SCATTER",
     "MODE3",
@@ -96,13 +97,19 @@ __all__ = [
 
 _TWO_PI = 2.0 * math.pi
 StateModel = Literal["joint", "shared", "decrement", "sls", "auto"]
-#: The state models that are fitted; ``"auto"`` fits :data:`AUTO_CANDIDATES` and keeps
-#: the one with the best LOO ELPD.
+#: The state models that are fitted; ``"auto"`` fits :data:`AUTO_CANDIDATES` and
+#: chooses by LOO ELPD (:data:`AUTO_ELPD_MARGIN`).
 FIT_MODELS: tuple[str, ...] = ("joint", "shared", "decrement", "sls")
 #: Every value of ``model`` (``--model``).
 MODELS: tuple[str, ...] = (*FIT_MODELS, "auto")
 #: The models ``"auto"`` chooses among.
 AUTO_CANDIDATES: tuple[str, ...] = ("joint", "sls")
+#: ``"auto"`` keeps ``sls`` (the physical model, which contains the paper's as B -> 0)
+#: unless ``joint``'s LOO ELPD is higher by more than this [nats]: a decay-rate change
+#: the layer cannot explain (the layer only lowers it), shown clearly by the data. On
+#: simulated muscles of the paper's model with or without deviations the difference
+#: stays within about 1 nat.
+AUTO_ELPD_MARGIN = 2.0
 _STATES = ("relaxed", "tensed")
 #: The stage-1 coordinate of a third mode: its log natural frequency [rad/s].
 MODE3 = "ln_omega_n3"

@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 
 from ..errors import InputError
 from .sampling import Diagnostics, Summary, diagnostics_of, load_netcdf, save_netcdf, summarize
+from .state_models import AUTO_ELPD_MARGIN
 from .tap_estimate import TapEstimate
 
 __all__ = ["OUTLIER_P", "StateResult", "TapUse", "load_state_result", "save_state_result"]
@@ -193,7 +194,12 @@ class StateResult(NamedTuple):
             "auto": (
                 None
                 if self.auto_loo is None
-                else {"criterion": "loo", "elpd": dict(self.auto_loo), "chosen": self.model}
+                else {
+                    "criterion": "loo",
+                    "elpd": dict(self.auto_loo),
+                    "margin": AUTO_ELPD_MARGIN,
+                    "chosen": self.model,
+                }
             ),
             "layer": layer,
             "mode3_taps": sum(t.mode3 for t in self.taps),

@@ -48,7 +48,10 @@ def test_json_contract(scan_dir, tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert code == 0
     assert out["model"] in ("joint", "sls") and out["model_requested"] == "auto"
-    assert out["model"] == max(out["auto"]["elpd"], key=out["auto"]["elpd"].get)
+    elpd = out["auto"]["elpd"]
+    assert out["model"] == (
+        "joint" if elpd["joint"] > elpd["sls"] + out["auto"]["margin"] else "sls"
+    )
     assert len(out["taps"]) == 8 and all(t["used"] for t in out["taps"])
     assert out["excluded"] == [] and isinstance(out["outliers"], list)
     for key in ("Pi_d", "Pi_T", "Pi_T_decrement", "r_alpha"):

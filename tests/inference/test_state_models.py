@@ -261,7 +261,8 @@ def test_auto_chooses_by_loo_and_says_so():
     d = res.to_dict()
     assert d["model_requested"] == "auto"
     assert set(d["auto"]["elpd"]) == {"joint", "sls"}
-    assert d["model"] == max(d["auto"]["elpd"], key=d["auto"]["elpd"].get)
+    elpd = d["auto"]["elpd"]
+    assert d["model"] == ("joint" if elpd["joint"] > elpd["sls"] + d["auto"]["margin"] else "sls")
     # the layer is visible here: the damping falls with frequency
     assert d["model"] == "sls"
     assert d["layer"]["u"]["hdi95"][0] < 0.3 < d["layer"]["u"]["hdi95"][1]

@@ -15,8 +15,8 @@ coverage of the 95 % interval of Pi_T and Pi_d, broken down by deviation (a musc
 counts under every deviation it has), and the wall time per muscle (stage 1 of the 16
 taps plus stage 2). Estimators on the same stage-1 estimates:
 
-* ``default``: ``analyze_state`` as ``bayesmuscle state`` runs it (flagged taps left
-  out, the third mode used, the model chosen by LOO);
+* ``auto``: the model of ``bayesmuscle state`` (flagged taps left out, the third mode
+  used, ``sls`` unless LOO prefers ``joint`` by more than 2);
 * ``joint (old)``: the ``joint`` model as before: every tap used, mode 1 only;
 * any model named with ``--models``.
 
@@ -50,7 +50,7 @@ from bayesmuscle.simulate import simulate_muscle  # noqa: E402
 
 #: estimator label -> keyword arguments of analyze_state
 ESTIMATORS: dict[str, dict] = {
-    "default": {},
+    "auto": {"model": "auto"},
     "joint (old)": {"model": "joint", "exclude_flagged": False, "mode3": False},
 }
 
@@ -103,6 +103,12 @@ def stage1(args):
     if path is not None:
         path.write_bytes(pickle.dumps(out))
     return out
+
+
+def muscle(args):
+    """Stage 1 (or its cache) and every estimator of one muscle."""
+    job, estimators, seed = args
+    return stage2((stage1(job), estimators, seed))
 
 
 def stage2(args):
@@ -180,6 +186,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--seed", type=int, default=2027)
     parser.add_argument("--sets", default="mixed,clean")
+    parser.add_argument("--clean-muscles", type=int, help="muscles of the clean set")
     parser.add_argument("--models", default="", help="further models, comma separated")
     parser.add_argument("--cache", help="folder for the stage-1 estimates (reused)")
     parser.add_argument("--json", metavar="OUT", help="write the per-muscle records")
@@ -196,17 +203,18 @@ def main() -> None:
     )
     out = {}
     for set_name in args.sets.split(","):
-        seeds = np.random.SeedSequence(args.seed).spawn(args.muscles)
+        n = args.clean_muscles if set_name == "clean" and args.clean_muscles else args.muscles
+        seeds = np.random.SeedSequence(args.seed).spawn(n)
         jobs1 = [(s, set_name == "mixed", args.cache) for s in seeds]
         t0 = time.perf_counter()
-        if args.workers > 1:
-            with ProcessPoolExecutor(args.workers) as ex:
-                items = list(ex.map(stage1, jobs1))
-                rows = list(ex.map(stage2, [(it, estimators, i) for i, it in enumerate(items)]))
-        else:
-            items = [stage1(j) for j in jobs1]
-            rows = [stage2((it, estimators, i)) for i, it in enumerate(items)]
+        rows: list[dict] = []
         out[set_name] = rows
+        with ProcessPoolExecutor(max(1, args.workers)) as ex:
+            jobs2 = [(j, estimators, i) for i, j in enumerate(jobs1)]
+            for row in ex.map(muscle, jobs2):
+                rows.append(row)
+                if args.json:  # written as it goes: a long run keeps what it has
+                    Path(args.json).write_text(json.dumps(out, indent=1, default=float))
         report(rows, set_name, list(estimators))
         print(f"wall {time.perf_counter() - t0:.0f} s; load average {os.getloadavg()[0]:.1f}")
     if args.json:

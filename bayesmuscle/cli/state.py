@@ -179,7 +179,8 @@ def run(args: argparse.Namespace) -> int:
         )
         print(format_table(rows, ["quantity", "mean ± sd [95 % HDI]"]))
         if result.loo:
-            best = max(result.loo, key=result.loo.get)
+            loo = result.loo
+            best = max(loo, key=lambda m: loo[m])
             elpd = ", ".join(f"{m} {v:.1f}" for m, v in result.loo.items())
             print(f"LOO ELPD: {elpd} -> the data prefer '{best}'")
         d = result.diagnostics

@@ -517,9 +517,9 @@ def _initial_theta(
             sig = [max(sig[0], spread(tensed, 0)), max(sig[1], spread(tensed, 1))]
         if spec.mode3_idx.size:
             sig.append(0.005)
-    x = np.array(x + sig)
+    start = np.array(x + sig)
     span = np.where(np.isfinite(spec.hi - spec.lo), spec.hi - spec.lo, 1.0)
-    return np.clip(x, spec.lo + 1e-3 * span, spec.hi - 1e-3 * span)
+    return np.clip(start, spec.lo + 1e-3 * span, spec.hi - 1e-3 * span)
 
 
 def _to_physical(ln_n: NDArray, ln_w: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:

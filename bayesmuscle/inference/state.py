@@ -192,7 +192,7 @@ def _split_flagged(
 
 
 def _tap_checks(
-    idata: Any, spec: _Spec, samples: NDArray, n_draws: int = 400
+    idata: Any, spec: _Spec, samples: NDArray, loo: Any = None, n_draws: int = 400
 ) -> tuple[NDArray, NDArray]:
     """Per used tap: posterior predictive tail probability of its distance, Pareto k."""
     flat = samples.reshape(-1, samples.shape[-1])
@@ -203,8 +203,9 @@ def _tap_checks(
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            k = np.asarray(az.loo(idata, var_name="taps", pointwise=True).pareto_k)
-    except Exception:
+            loo = loo if loo is not None else az.loo(idata, var_name="taps", pointwise=True)
+            k = np.asarray(loo.pareto_k)
+    except Exception:  # a diagnostic only: never fail the analysis for it
         k = np.full(p.size, np.nan)
     return p, k
 
@@ -297,10 +298,12 @@ def analyze_state(
         )
     az = arviz()
     elpd: dict[str, float] = {}
+    loos: dict[str, Any] = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for m in fits if (compare or model == "auto") else ():
-            elpd[m] = float(az.loo(fits[m][0], var_name="taps").elpd_loo)
+            loos[m] = az.loo(fits[m][0], var_name="taps", pointwise=True)
+            elpd[m] = float(loos[m].elpd_loo)
     auto_loo = None
     chosen = model
     if model == "auto":
@@ -311,7 +314,7 @@ def analyze_state(
     if loo is not None:
         idata.posterior.attrs["loo"] = json.dumps(loo)
     summaries = {v: summarize(idata.posterior[v].values) for v in _SUMMARY_VARS}
-    p, k = _tap_checks(idata, spec, samples)
+    p, k = _tap_checks(idata, spec, samples, loos.get(chosen))
     used3 = set((spec.taps[0][0].size + spec.mode3_idx).tolist())
     taps = []
     for i, (st, t) in enumerate(

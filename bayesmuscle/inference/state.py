@@ -48,7 +48,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import f as f_dist
 
 from .._random import RNGLike, as_generator, seed_of
 from ..errors import InputError
@@ -195,6 +194,8 @@ def _tap_checks(
     idata: Any, spec: _Spec, samples: NDArray, loo: Any = None, n_draws: int = 400
 ) -> tuple[NDArray, NDArray]:
     """Per used tap: posterior predictive tail probability of its distance, Pareto k."""
+    from scipy.stats import f as f_dist  # here: the CLI's start-up stays light
+
     flat = samples.reshape(-1, samples.shape[-1])
     step = max(1, flat.shape[0] // n_draws)
     m2, _, dim = _tap_terms(flat[::step], spec)

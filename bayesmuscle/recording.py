@@ -15,7 +15,7 @@ Tap CSV
     FIFOs nobody writes to are refused before anything blocks.
 
 Device export
-    The per-tap CSV exported by MyotonPRO-style software (``PHYSICS.md`` section 4),
+    The per-tap CSV exported by MyotonPRO-style software (``docs/physics.md`` section 4),
     comma- or semicolon-separated, decimal point or decimal comma. Read by
     :func:`read_device_export` into a tidy :class:`pandas.DataFrame`.
 
@@ -25,13 +25,11 @@ file, the problem and the fix.
 
 from __future__ import annotations
 
-import csv
 import difflib
 import io
 import math
 import numbers
 import os
-import stat
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,11 +40,23 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import _io
+from ._io import (  # noqa: F401 - file input, shared by every reader (importable here too)
+    EXCERPT_CHARS,
+    _open_input,
+    data_lines,
+    excerpt,
+    header_error,
+    parse_float,
+    read_input_bytes,
+    read_text,
+)
+from ._robust import second_difference_noise_sd
 from .errors import InputError
 
 __all__ = [
     "DEFAULT_FS_HZ",
     "DEFAULT_TAP_DURATION_S",
+    "DEVICE_EXPORT_COLUMNS",
     "EXPORT_COLUMNS",
     "EXPORT_RANGES",
     "MAX_ABS_ACCELERATION_M_S2",
@@ -352,137 +362,6 @@ def _longest_run(mask: NDArray[np.bool_]) -> int:
 
 #: Bytes read per chunk by the tap reader (its memory besides the samples).
 READ_CHUNK_BYTES = 1 << 20
-#: Longest excerpt of a file's content an error message quotes [characters].
-EXCERPT_CHARS = 24
-
-
-def excerpt(text: str | bytes, limit: int = EXCERPT_CHARS, *, quote: bool = True) -> str:
-    """A short, sanitised excerpt of file content for an error message.
-
-    Control and other non-printable characters become ``?``, runs of white space
-    one space, and text longer than ``limit`` characters is cut with ``...``: a
-    message never echoes whole lines of a file that may not be what it claims to be.
-    Quoted with :func:`repr` unless ``quote=False``.
-    """
-    if isinstance(text, bytes):
-        text = text.decode("latin-1")
-    clean = " ".join("".join(c if c.isprintable() else "?" for c in text).split())
-    if len(clean) > limit:
-        clean = clean[: max(limit - 3, 1)] + "..."
-    return repr(clean) if quote else clean
-
-
-def _special_file_error(p: Path, mode: int, what: str) -> InputError:
-    kind = (
-        "a character device"
-        if stat.S_ISCHR(mode)
-        else "a block device"
-        if stat.S_ISBLK(mode)
-        else "a socket"
-        if stat.S_ISSOCK(mode)
-        else "not a regular file"
-    )
-    return InputError(str(p), f"is {kind}, not a file", f"give the path of {what}")
-
-
-def _open_input(path: str | os.PathLike[str], what: str) -> tuple[io.BufferedIOBase, bool]:
-    """Open an input for reading once, refusing what could block or never end.
-
-    Regular files are opened as usual. A pipe (``-`` is not special: use
-    ``/dev/stdin``; ``<(...)`` and ``/dev/stdin`` are pipes) is opened without
-    blocking: if nothing writes to it, it is refused instead of waiting forever.
-    Directories, devices and sockets are refused before opening.
-
-    Returns
-    -------
-    file, bool
-        The binary file and whether it is a pipe.
-    """
-    p = Path(path)
-    try:
-        mode = os.stat(p).st_mode
-    except FileNotFoundError:
-        raise InputError(str(p), "no such file", f"check the path of {what}") from None
-    except OSError as exc:
-        raise InputError(str(p), f"cannot be read ({exc.strerror})", "check the path") from None
-    if stat.S_ISDIR(mode):
-        raise InputError(str(p), "is a directory, not a file", f"give the path of {what}")
-    if stat.S_ISREG(mode):
-        try:
-            return open(p, "rb"), False
-        except OSError as exc:
-            raise InputError(
-                str(p), f"cannot be read ({exc.strerror})", "check permissions"
-            ) from None
-    if not stat.S_ISFIFO(mode):
-        raise _special_file_error(p, mode, what)
-    try:
-        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK)
-    except OSError as exc:
-        raise InputError(str(p), f"cannot be read ({exc.strerror})", "check permissions") from None
-    try:
-        first = os.read(fd, 1)
-    except BlockingIOError:  # a writer is there and has not written yet: wait for it
-        first = None
-    except OSError as exc:
-        os.close(fd)
-        raise InputError(str(p), f"cannot be read ({exc.strerror})", "check the pipe") from None
-    if first == b"":
-        os.close(fd)
-        raise InputError(
-            str(p),
-            "is a pipe with nothing written to it (no program is writing, or it wrote nothing)",
-            f"give the path of {what}, or start the program that writes it first",
-        )
-    os.set_blocking(fd, True)
-    fh = io.BufferedReader(_Prefixed(fd, first or b""))
-    return fh, True
-
-
-class _Prefixed(io.RawIOBase):
-    """A raw reader of a file descriptor that first returns bytes already read."""
-
-    def __init__(self, fd: int, prefix: bytes) -> None:
-        self._fd, self._prefix = fd, prefix
-
-    def readable(self) -> bool:
-        return True
-
-    def readinto(self, buf) -> int:  # type: ignore[override]
-        if self._prefix:
-            n = min(len(buf), len(self._prefix))
-            buf[:n] = self._prefix[:n]
-            self._prefix = self._prefix[n:]
-            return n
-        data = os.read(self._fd, len(buf))
-        buf[: len(data)] = data
-        return len(data)
-
-    def close(self) -> None:
-        if not self.closed:
-            os.close(self._fd)
-        super().close()
-
-
-def read_input_bytes(path: str | os.PathLike[str], what: str) -> bytes:
-    """The bytes of one input, read once (a regular file or a pipe with a writer).
-
-    Callers that parse, hash and store an input use these same bytes, so a pipe
-    (``/dev/stdin``, ``<(...)``) is read once and a file that changes meanwhile
-    cannot give a stored copy that differs from what was analysed.
-
-    Raises
-    ------
-    InputError
-        A missing file, a directory, a device or socket, a pipe nobody writes to,
-        or a read error.
-    """
-    fh, _ = _open_input(path, what)
-    try:
-        with fh:
-            return fh.read()
-    except OSError as exc:
-        raise InputError(str(path), f"cannot be read ({exc.strerror})", "check the file") from None
 
 
 def content_sha256(content: bytes) -> str:
@@ -581,105 +460,6 @@ def check_duration_s(value: Any, name: str = "tap_duration_s") -> float:
     return seconds
 
 
-def _decode(raw: bytes, p: str, what: str) -> str:
-    if b"\x00" in raw[:65536]:
-        raise InputError(
-            p, "is not a text file (it contains binary data)", f"give {what} as CSV text"
-        )
-    try:
-        return raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        text = raw.decode("latin-1")
-        if sum(not (c.isprintable() or c.isspace()) for c in text[:4096]) > 8:
-            raise InputError(
-                p, "is not a text file (undecodable bytes)", f"give {what} as CSV text"
-            ) from None
-        return text
-
-
-def read_text(path: str | os.PathLike[str], what: str) -> str:
-    """Read a text file for a reader, with clear errors for missing/binary/empty files.
-
-    Parameters
-    ----------
-    path : str or path-like
-        The file (a regular file or a pipe with a writer; see :func:`read_input_bytes`).
-    what : str
-        What the file should be (used in messages), e.g. ``"a tap CSV"``.
-
-    Returns
-    -------
-    str
-        The file's text (UTF-8, a leading BOM removed; Latin-1 accepted as fallback).
-    """
-    raw = read_input_bytes(path, what)
-    if not raw.strip():
-        raise InputError(str(path), "the file is empty", f"give {what} with a header and data")
-    return _decode(raw, str(path), what)
-
-
-def header_error(path: str, found: list[str], expected: tuple[str, ...]) -> InputError:
-    """An :class:`InputError` for a wrong CSV header, suggesting the closest names.
-
-    Column names are quoted only as short sanitised excerpts (:func:`excerpt`), and
-    a first line with no name close to any expected one is not quoted at all
-    (it may be a line of a file that is not a table).
-    """
-    close_any = any(
-        difflib.get_close_matches(name, expected, n=1, cutoff=0.6) or name in expected
-        for name in found
-    )
-    missing = [name for name in expected if name not in found]
-    if not close_any:
-        problem = f"the first line is not the header {','.join(expected)}"
-        if missing:
-            problem += f"; missing column(s) {', '.join(missing)}"
-        return InputError(path, problem, f"give a CSV whose header line is {','.join(expected)}")
-    hints = []
-    for name in found:
-        if name not in expected:
-            close = difflib.get_close_matches(name, expected, n=1, cutoff=0.6)
-            hints.append(
-                f"{excerpt(name)} (did you mean {close[0]!r}?)" if close else excerpt(name)
-            )
-    shown = ",".join(n if n in expected else excerpt(n, quote=False) for n in found[:8])
-    problem = f"the header is {shown or '(empty)'}{',...' if len(found) > 8 else ''}"
-    if missing:
-        problem += f"; missing column(s) {', '.join(missing)}"
-    if hints:
-        problem += f"; unexpected {', '.join(hints[:4])}"
-    return InputError(path, problem, f"use the header line {','.join(expected)}")
-
-
-def parse_float(text: str, path: str, line: int, column: str) -> float:
-    """Parse one numeric CSV cell (decimal point or comma) with a located error."""
-    s = text.strip().replace(",", ".")
-    try:
-        value = float(s)
-    except ValueError:
-        raise InputError(
-            f"{path} line {line}",
-            f"{column} value {excerpt(text.strip())} is not a number",
-            "fix or remove that row",
-        ) from None
-    if not math.isfinite(value):
-        raise InputError(
-            f"{path} line {line}",
-            f"{column} value {excerpt(text.strip())} is NaN or infinite",
-            "fix or remove that row",
-        )
-    return value
-
-
-def data_lines(text: str) -> list[tuple[int, str]]:
-    """Non-blank, non-comment lines of a file with their 1-based line numbers."""
-    return [
-        (i, line)
-        for i, line in enumerate(text.splitlines(), start=1)
-        if line.strip() and not line.lstrip().startswith("#")
-    ]
-
-
 # ---------------------------------------------------------------------------
 # tap CSV
 # ---------------------------------------------------------------------------
@@ -774,8 +554,9 @@ def detect_onset(acceleration_m_s2: NDArray[np.float64]) -> int:
     :data:`ONSET_QUIET_SD` noise sd of :math:`a_0`, or the first sample when the
     signal rises from its start. :math:`a_0` is the median of the samples before
     the rise (the first sample if there are fewer than 8), and the noise sd
-    :math:`\hat\sigma = 1.4826\,\mathrm{median}|\Delta^2 a| / \sqrt 6` (second
-    differences nearly cancel the smooth oscillation).
+    :math:`\hat\sigma = 1.4826\,\mathrm{MAD}(\Delta^2 a) / \sqrt 6` (second
+    differences nearly cancel the smooth oscillation;
+    :func:`bayesmuscle._robust.second_difference_noise_sd`).
 
     Parameters
     ----------
@@ -789,7 +570,7 @@ def detect_onset(acceleration_m_s2: NDArray[np.float64]) -> int:
     a = np.asarray(acceleration_m_s2, dtype=float)
     if a.size < 3:
         return 0
-    noise_sd = 1.4826 * float(np.median(np.abs(np.diff(a, 2)))) / math.sqrt(6.0)
+    noise_sd = second_difference_noise_sd(a)
 
     def rise(level: float) -> int:
         x = np.abs(a - level)
@@ -960,7 +741,7 @@ def atomic_write_text(path: Path, text: str) -> None:
 # ---------------------------------------------------------------------------
 
 #: Canonical column names of :func:`read_device_export`, keyed by the export's names.
-EXPORT_COLUMNS: dict[str, str] = {
+DEVICE_EXPORT_COLUMNS: dict[str, str] = {
     "Measurement ID": "measurement_id",
     "Measurement time": "measurement_time",
     "Iteration": "iteration",
@@ -984,6 +765,9 @@ EXPORT_COLUMNS: dict[str, str] = {
     "Assessor": "operator",
     "Tester": "operator",
 }
+#: The former name of :data:`DEVICE_EXPORT_COLUMNS` (kept for scripts that import
+#: it; :data:`bayesmuscle.store.STORE_CSV_COLUMNS` is the store's CSV header).
+EXPORT_COLUMNS = DEVICE_EXPORT_COLUMNS
 _EXPORT_REQUIRED = ("Subject", "Frequency", "Decrement")
 _EXPORT_NUMERIC = ("Frequency", "Stiffness", "Decrement", "Relaxation", "Creep", "Taptime")
 #: Lowest and highest logarithmic decrement D the analyses admit (dimensionless): the
@@ -993,7 +777,7 @@ MAX_DECREMENT = 3.0
 #: Admitted range of each numeric export column (open at 0). F and D: the tap path's
 #: ranges; S, R and C: wide physical bounds that catch unit and separator mistakes
 #: (a factor of 1000) without touching real data (relaxed adults: S 220-380 N/m,
-#: tendons up to about 1500 N/m, R 14-30 ms, C 1-2; PHYSICS.md section 4).
+#: tendons up to about 1500 N/m, R 14-30 ms, C 1-2; docs/physics.md section 4).
 EXPORT_RANGES: dict[str, tuple[float, float, str]] = {
     "Frequency": (MIN_FREQUENCY_HZ, MAX_FREQUENCY_HZ, "Hz"),
     "Decrement": (MIN_DECREMENT, MAX_DECREMENT, ""),
@@ -1065,7 +849,7 @@ def read_device_export(
     Returns
     -------
     pandas.DataFrame
-        Columns renamed per :data:`EXPORT_COLUMNS` (``F_hz`` the damped frequency
+        Columns renamed per :data:`DEVICE_EXPORT_COLUMNS` (``F_hz`` the damped frequency
         [Hz], ``S_n_per_m`` stiffness [N/m], ``D`` the one-period logarithmic
         decrement, ``R_ms`` relaxation time [ms], ``C`` creep, ``tap_time_ms``;
         an Operator/Rater/Examiner column as ``operator``), ``measurement_time``
@@ -1098,17 +882,14 @@ def read_device_export(
     decoded = decode_text(raw, where, encoding)
     text = decoded.text
     delimiter = _delimiter(text.splitlines()[0])
-    reader = csv.reader(io.StringIO(text), delimiter=delimiter)
-    try:
-        header = [h.strip() or f"column {i}" for i, h in enumerate(next(reader), start=1)]
-    except StopIteration:  # pragma: no cover - _export_bytes rejects empty files
-        raise InputError(where, "the file is empty", "give a device export") from None
+    # without comments: a quoted cell (the notes) may span lines
+    table = _io.parse_table(text, where, delimiter=delimiter, comments=False)
+    if not table.header_line:  # pragma: no cover - _export_bytes rejects empty files
+        raise InputError(where, "the file is empty", "give a device export")
+    header = [h.strip() or f"column {i}" for i, h in enumerate(table.header, start=1)]
     _check_header(header, where)
     records = []
-    for row in reader:
-        lineno = reader.line_num
-        if not any(cell.strip() for cell in row):
-            continue
+    for lineno, row in table.rows:
         if len(row) != len(header):
             raise InputError(
                 f"{where} line {lineno}",
@@ -1143,10 +924,10 @@ def read_device_export(
                     decimals[name] = max(decimals[name], len(cell.split(mark)[-1]))
             columns[name].append(value)
     df = pd.DataFrame(columns)
-    df = df.rename(columns={c: EXPORT_COLUMNS.get(c, _snake(c)) for c in header})
+    df = df.rename(columns={c: DEVICE_EXPORT_COLUMNS.get(c, _snake(c)) for c in header})
     date_order = ""
     if "measurement_time" in df:
-        col = next(c for c in header if EXPORT_COLUMNS.get(c) == "measurement_time")
+        col = next(c for c in header if DEVICE_EXPORT_COLUMNS.get(c) == "measurement_time")
         cells, lines = list(df["measurement_time"]), list(df["row"])
         times, date_order = parse_dates(cells, lines, where, col, dayfirst)
         df["measurement_time"] = pd.to_datetime(pd.Series(times, dtype=object), errors="raise")
@@ -1162,7 +943,7 @@ def read_device_export(
         encoding_guessed=decoded.guessed,
         date_order=date_order,
         decimal_mark=mark,
-        resolution={EXPORT_COLUMNS[c]: 10.0**-n for c, n in decimals.items()},
+        resolution={DEVICE_EXPORT_COLUMNS[c]: 10.0**-n for c, n in decimals.items()},
     )
     return df
 
@@ -1180,7 +961,7 @@ def _check_header(header: list[str], where: str) -> None:
         )
     seen: dict[str, int] = {}
     for i, name in enumerate(header, start=1):
-        canonical = EXPORT_COLUMNS.get(name, _snake(name))
+        canonical = DEVICE_EXPORT_COLUMNS.get(name, _snake(name))
         if canonical in seen:
             first = header[seen[canonical] - 1]
             same = "appears twice" if first == name else f"and {first!r} are the same column"

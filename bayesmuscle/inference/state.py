@@ -382,7 +382,7 @@ def analyze_condition(
     -------
     StateResult
         With ``model == "single"``, an empty ``tensed`` and only the relaxed-state
-        summaries (``Pi_d``, ``beta_0``, ``f_0``, ``n_0``).
+        summaries (``Pi_d``, ``beta_0``, ``f0_hz``, ``n_0``).
     """
     prior = prior or StatePrior()
     seed = seed_of(rng)

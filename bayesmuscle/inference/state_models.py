@@ -78,8 +78,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import gammaln
 
+from .._robust import robust_sd
 from ..model import beta_from_n
 from ..recording import MAX_FREQUENCY_HZ, MIN_FREQUENCY_HZ
+from ..vocabulary import MULTISCAN_STATES
 from .state_layer import layer_root
 from .tap_estimate import TapEstimate
 
@@ -110,7 +112,7 @@ AUTO_CANDIDATES: tuple[str, ...] = ("joint", "sls")
 #: simulated muscles of the paper's model with or without deviations the difference
 #: stays within about 1 nat.
 AUTO_ELPD_MARGIN = 2.0
-_STATES = ("relaxed", "tensed")
+_STATES = MULTISCAN_STATES
 #: The stage-1 coordinate of a third mode: its log natural frequency [rad/s].
 MODE3 = "ln_omega_n3"
 
@@ -495,7 +497,7 @@ def _initial_theta(
 
     def spread(ts, k):
         v = np.array([t.mean[k] for t in ts])
-        mad = 1.4826 * float(np.median(np.abs(v - np.median(v)))) if v.size > 1 else 0.0
+        mad = robust_sd(v) if v.size > 1 else 0.0
         return math.log(max(mad, 0.005))
 
     x = [math.log(f0), math.log(b0)]
@@ -539,7 +541,7 @@ def _derived(samples: NDArray, spec: _Spec) -> dict[str, NDArray]:
     out = {
         "Pi_d": np.exp(m["ln_Pi_d"]) if spec.model == "sls" else n0,
         "beta_0": b0,
-        "f_0": f0,
+        "f0_hz": f0,
         "n_0": n0,
         "omega_0": w0,
         "sigma_n_relaxed": sg[:, 0],
@@ -557,7 +559,7 @@ def _derived(samples: NDArray, spec: _Spec) -> dict[str, NDArray]:
                 "Pi_T_frequency": pt_freq,
                 "r_alpha": (nt * wt) / (n0 * w0),
                 "beta": bt,
-                "f": ft,
+                "f_hz": ft,
                 "n": nt,
                 "omega": wt,
                 "sigma_n_tensed": sg[:, 2],

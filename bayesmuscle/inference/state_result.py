@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 from collections.abc import Mapping
@@ -12,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError
+from ..vocabulary import canonical_variable, rename_variables, summary_frame
 from .sampling import Diagnostics, Summary, diagnostics_of, load_netcdf, save_netcdf, summarize
 from .state_models import AUTO_ELPD_MARGIN
 from .tap_estimate import TapEstimate
@@ -86,7 +88,7 @@ class StateResult(NamedTuple):
         ``"auto"`` the one chosen).
     idata : arviz.InferenceData
         ``posterior`` (``Pi_d``, ``Pi_T``, ``Pi_T_decrement``, ``Pi_T_frequency``,
-        ``r_alpha``, ``beta_0``, ``beta``, ``f_0``, ``f`` [Hz], ``n_0``, ``n``,
+        ``r_alpha``, ``beta_0``, ``beta``, ``f0_hz``, ``f_hz`` [Hz], ``n_0``, ``n``,
         ``omega_0``, ``omega`` [rad/s], tap scatter ``sigma_*``), ``sample_stats``,
         ``log_likelihood`` (``taps``, one value per tap, for LOO),
         ``posterior_predictive`` (a new tap's ``beta``/``f`` per state and each tap's
@@ -141,7 +143,12 @@ class StateResult(NamedTuple):
 
     def draws(self, name: str) -> NDArray[np.float64]:
         """All posterior draws of a scalar quantity, flattened."""
-        return np.asarray(self.idata.posterior[name].values, dtype=float).ravel()
+        post = self.idata.posterior
+        return np.asarray(post[canonical_variable(name)].values, dtype=float).ravel()
+
+    def summary(self):
+        """The posterior summaries as a table, one row per quantity (``pandas.DataFrame``)."""
+        return summary_frame(self.summaries)
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``bayesmuscle state --json`` (two-state models)."""
@@ -151,7 +158,7 @@ class StateResult(NamedTuple):
                 "model": "single",
                 "Pi_d": s["Pi_d"].to_dict(),
                 "beta": s["beta_0"].to_dict(),
-                "f_hz": s["f_0"].to_dict(),
+                "f_hz": s["f0_hz"].to_dict(),
                 "n_taps": len(self.relaxed),
                 "diagnostics": self.diagnostics.to_dict(),
                 "rejected": [{"file": f, "error": e} for f, e in self.rejected],
@@ -165,12 +172,12 @@ class StateResult(NamedTuple):
             "r_alpha": None if self.model == "shared" else s["r_alpha"].to_dict(),
             "relaxed": {
                 "beta": s["beta_0"].to_dict(),
-                "f_hz": s["f_0"].to_dict(),
+                "f_hz": s["f0_hz"].to_dict(),
                 "n_taps": len(self.relaxed),
             },
             "tensed": {
                 "beta": s["beta"].to_dict(),
-                "f_hz": s["f"].to_dict(),
+                "f_hz": s["f_hz"].to_dict(),
                 "n_taps": len(self.tensed),
             },
             "loo": dict(self.loo) if self.loo is not None else None,
@@ -228,17 +235,22 @@ _SUMMARY_VARS = (
     "r_alpha",
     "beta_0",
     "beta",
-    "f_0",
-    "f",
+    "f0_hz",
+    "f_hz",
     "n_0",
     "n",
 )
-_SINGLE_VARS = ("Pi_d", "beta_0", "f_0", "n_0")
+_SINGLE_VARS = ("Pi_d", "beta_0", "f0_hz", "n_0")
 
 
 def save_state_result(result: StateResult, path: str | os.PathLike[str]) -> Path:
-    """Save a state result's InferenceData (with its tap estimates) as netCDF."""
-    idata = result.idata
+    """Save a state result's InferenceData (with its tap estimates) as netCDF.
+
+    The tap estimates travel in the posterior's attributes of a shallow copy: the
+    result's own ``idata`` is left as it was.
+    """
+    idata = copy.copy(result.idata)
+    idata.posterior = result.idata.posterior.copy(deep=False)  # its own attrs
     idata.posterior.attrs["tap_estimates"] = json.dumps(
         {
             s: [_est_to_dict(t) for t in ts]
@@ -290,6 +302,7 @@ def load_state_result(path: str | os.PathLike[str]) -> StateResult:
     attrs = idata.posterior.attrs
     if "model" not in attrs or "tap_estimates" not in attrs:
         raise InputError(str(path), "is not a muscle-state result", "give a file from --save")
+    idata.posterior = rename_variables(idata.posterior)  # files written before the vocabulary
     est = json.loads(attrs["tap_estimates"])
     names = _SINGLE_VARS if attrs["model"] == "single" else _SUMMARY_VARS
     summaries = {v: summarize(idata.posterior[v].values) for v in names}

@@ -24,7 +24,7 @@ Normal band
     is called asymmetric (e.g. the return-to-sport criteria of Grindem et al., *Br. J.
     Sports Med.* 50:804, 2016); it is also about the size of myotonometry's
     between-day measurement error (MDC of F 0.8-2.2 Hz on F of about 12-20 Hz,
-    PHYSICS.md sec. 8), so a smaller side difference in one
+    docs/physics.md sec. 8), so a smaller side difference in one
     measurement is not distinguishable from noise. It is a parameter: set the
     band of the site and population at hand.
 """
@@ -37,7 +37,7 @@ from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
-from .._random import RNGLike, as_generator, labelled_seed
+from .._random import RNGLike, as_generator, base_seed, labelled_seed
 from ..errors import InputError
 from ..inference.sampling import Summary, summarize
 from .cohort import DATE_COLUMN, side_letter
@@ -258,7 +258,7 @@ def asymmetry(
             )
     pairs = _sides(conditions)
     sites = sorted({site for site, _ in pairs})
-    base = int(as_generator(rng).integers(2**62)) if not isinstance(rng, int) else rng
+    base = base_seed(rng)
     rows, skipped = [], []
     for site in sites:
         keys = dict(zip(SITE_KEYS, site, strict=True))

@@ -25,6 +25,7 @@ from ..errors import InputError
 from ..inference.sampling import Summary, load_netcdf
 from ..inference.state import StateResult, load_state_result
 from ..reliability.session import SessionValue
+from ..vocabulary import RELAXED, TENSED, flatten_summaries, summary_columns, variable_spellings
 from .conditions import condition_values
 from .connection import PENDING_PREFIX, _open, pending_is_stale, posterior_file, posteriors_dir
 from .names import (
@@ -104,7 +105,7 @@ def load_draws(
     numpy.ndarray
         Shape ``(chains, draws)``.
     """
-    source = _check_source(source, allow_none=False)
+    source = str(_check_source(source, allow_none=False))
     path = Path(db)  # checked by _open
     with _open(path) as conn:
         file = _posterior_file(conn, path, analysis_id, source)
@@ -112,6 +113,8 @@ def load_draws(
 
 
 def _scalar_draws(post, name: str, what: str) -> NDArray[np.float64]:
+    # a file written before the vocabulary has the former names (f_0 for f0_hz)
+    name = next((n for n in variable_spellings(name) if n in post), name)
     if name not in post:
         raise InputError(
             what,
@@ -150,7 +153,7 @@ def load_analysis(
     InputError
         If there is no such analysis or its posterior file is missing.
     """
-    source = _check_source(source, allow_none=False)
+    source = str(_check_source(source, allow_none=False))
     path = Path(db)  # checked by _open
     with _open(path) as conn:
         file = _posterior_file(conn, path, analysis_id, source)
@@ -251,6 +254,30 @@ class HistoryRow(NamedTuple):
         }
 
 
+#: Columns of :meth:`History.to_frame`.
+_HISTORY_COLUMNS = (
+    "subject",
+    "muscle",
+    "side",
+    "session",
+    "notes",
+    "source",
+    "kind",
+    "analysis_id",
+    "model",
+    "seed",
+    "converged",
+    "n_taps_relaxed",
+    "n_taps_tensed",
+    *summary_columns("Pi_d"),
+    *summary_columns("Pi_T"),
+    "reference",
+    "loaded",
+    "measurement_id",
+    "operator",
+)
+
+
 class History(NamedTuple):
     """The sessions of one muscle, oldest first."""
 
@@ -258,6 +285,47 @@ class History(NamedTuple):
     muscle: str
     side: str | None
     rows: tuple[HistoryRow, ...]
+
+    def to_frame(self):
+        """The sessions as a table, one row per session, oldest first.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``subject``, ``muscle``, ``side``, ``session``, ``notes``,
+            ``source``, ``kind``, ``analysis_id``, ``model``, ``seed``,
+            ``converged``, ``n_taps_relaxed``, ``n_taps_tensed``, the ``Pi_d`` and
+            ``Pi_T`` summaries (``_mean``, ``_sd``, ``_hdi95_low``, ``_hdi95_high``;
+            dimensionless), ``reference``, ``loaded``, ``measurement_id`` and
+            ``operator``.
+        """
+        import pandas as pd
+
+        rows = []
+        for r in self.rows:
+            rows.append(
+                {
+                    "subject": self.subject,
+                    "muscle": self.muscle,
+                    "side": self.side,
+                    "session": r.session,
+                    "notes": r.notes,
+                    "source": r.source,
+                    "kind": r.kind,
+                    "analysis_id": r.analysis_id,
+                    "model": r.model,
+                    "seed": r.seed,
+                    "converged": r.converged,
+                    "n_taps_relaxed": r.n_taps.get(RELAXED, 0),
+                    "n_taps_tensed": r.n_taps.get(TENSED, 0),
+                    **flatten_summaries({"Pi_d": r.Pi_d, "Pi_T": r.Pi_T}, ("Pi_d", "Pi_T")),
+                    "reference": r.reference,
+                    "loaded": r.loaded,
+                    "measurement_id": r.measurement_id,
+                    "operator": r.operator,
+                }
+            )
+        return pd.DataFrame(rows, columns=list(_HISTORY_COLUMNS))
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``bayesmuscle db history --json``."""

@@ -19,7 +19,11 @@ Third mode (PHYSICS.md section 7)
     :math:`\rho^2 = (1 + 9\Pi_T)/(1 + \Pi_T)`, so this ratio measures ``Pi_T`` within
     the tap, free of the relaxed state and of the tap-to-tap frequency scatter, which
     moves both modes alike. Such a tap enters with a trivariate Student-t, the third
-    scatter :math:`\sigma_\rho` with a gamma prior (shape 2, mean 0.02). Every model
+    scatter :math:`\sigma_\rho` with a gamma prior (shape 2, mean 0.02) when at least
+    :data:`MIN_TAPS_PER_STATE_SCATTER` tensed taps have a third mode; with fewer it is
+    half the tensed frequency scatter (tension varying from tap to tap moves the ratio
+    at most about half as much as the frequency; the ratio scatter of three taps alone
+    is not identified). Every model
     uses the same coordinates, so LOO comparisons stay on the same data.
 
 State means (PHYSICS.md section 2; issue models)
@@ -237,6 +241,7 @@ class _Spec(NamedTuple):
     y3: NDArray = np.zeros((0, 3))
     c3: NDArray = np.zeros((0, 3, 3))
     t3_const: float = 0.0
+    own_ratio3: bool = False  # sigma_ratio3 a parameter (else half the tensed sigma_omega)
 
 
 def mode3_coordinates(est: TapEstimate) -> tuple[NDArray, NDArray] | None:
@@ -276,7 +281,8 @@ def _compile(
     )
     m3 = [] if model == "single" or not mode3 else [mode3_coordinates(t) for t in tensed]
     idx3 = np.array([i for i, v in enumerate(m3) if v is not None], dtype=int)
-    names = _names(model, shared_scatter, idx3.size > 0)
+    own3 = idx3.size >= MIN_TAPS_PER_STATE_SCATTER  # else sigma_ratio3 = sigma_omega / 2
+    names = _names(model, shared_scatter, own3)
     d = len(names)
     lf, lb = np.log(prior.f0_hz), np.log(prior.beta_0)
     lo, hi = np.full(d, -np.inf), np.full(d, np.inf)
@@ -298,11 +304,11 @@ def _compile(
             lo[3], hi[3] = 0.0, 1.5
             const -= 2.0 * math.log(prior.layer_u_scale)
             sig = 4
-    n_sig = d - sig - (1 if idx3.size else 0)
+    n_sig = d - sig - (1 if own3 else 0)
     sc = np.array([prior.scatter_n_scale, prior.scatter_omega_scale] * (n_sig // 2))
     lo[sig:], hi[sig:] = math.log(1e-5), math.log(2.0)
     const += float(np.sum(math.log(2 / math.sqrt(_TWO_PI)) - np.log(sc)))
-    if idx3.size:  # sigma ~ Gamma(2, scale): sigma exp(-sigma / scale) / scale^2
+    if own3:  # sigma ~ Gamma(2, scale): sigma exp(-sigma / scale) / scale^2
         lo[-1], hi[-1] = 0.0, 0.5
         const -= 2.0 * math.log(prior.scatter_ratio3_scale)
         sc = np.append(sc, prior.scatter_ratio3_scale)
@@ -339,6 +345,7 @@ def _compile(
         y3,
         c3,
         t3_const,
+        own3,
     )
 
 
@@ -423,7 +430,8 @@ def _tap_terms(
     dim = np.full(sum(t[0].size for t in spec.taps), 2)
     if spec.mode3_idx.size:
         mu = np.stack([m["ln_nt"], m["ln_wt"], m["ln_r3"]], axis=1)  # (K, 3)
-        s3 = np.stack([sig2[:, 2], sig2[:, 3], theta[:, -1] ** 2], axis=1)
+        r2 = theta[:, -1] ** 2 if spec.own_ratio3 else 0.25 * sig2[:, 3]
+        s3 = np.stack([sig2[:, 2], sig2[:, 3], r2], axis=1)
         cov = spec.c3[None] + s3[:, None, :, None] * np.eye(3)  # (K, N3, 3, 3)
         diff = spec.y3[None] - mu[:, None, :]
         chol = np.linalg.cholesky(cov)
@@ -449,7 +457,7 @@ def _pointwise(theta: NDArray, spec: _Spec, m: dict[str, NDArray] | None = None)
 
 def _log_prior(theta: NDArray, spec: _Spec) -> NDArray:
     """Log prior density of rows of theta known to lie in the box."""
-    n3 = 1 if spec.mode3_idx.size else 0
+    n3 = 1 if spec.own_ratio3 else 0
     ls = theta[:, spec.sig : theta.shape[1] - n3]
     lp = spec.const + np.sum(ls - 0.5 * np.exp(2.0 * ls) / spec.sig_scale2[: ls.shape[1]], axis=1)
     if n3:
@@ -517,7 +525,7 @@ def _initial_theta(
             sig += [spread(tensed, 0), spread(tensed, 1)]
         else:  # one scatter for both states
             sig = [max(sig[0], spread(tensed, 0)), max(sig[1], spread(tensed, 1))]
-        if spec.mode3_idx.size:
+        if spec.own_ratio3:
             sig.append(0.005)
     start = np.array(x + sig)
     span = np.where(np.isfinite(spec.hi - spec.lo), spec.hi - spec.lo, 1.0)
@@ -567,7 +575,7 @@ def _derived(samples: NDArray, spec: _Spec) -> dict[str, NDArray]:
             }
         )
         if spec.mode3_idx.size:
-            out["sigma_ratio3"] = th[:, -1]
+            out["sigma_ratio3"] = th[:, -1] if spec.own_ratio3 else 0.5 * sg[:, 3]
             out["omega3_ratio"] = np.exp(m["ln_r3"])
         if spec.model == "sls":
             u = th[:, 3]

@@ -438,12 +438,13 @@ def _fit(est_r, est_t, model, prior, config, gen, mode3=True):
         transform=lambda smp: _derived(smp, spec),
         log_likelihood={"taps": ll},
         posterior_predictive=_predictive(res.samples, spec, gen),
+        # observed and replicated taps share names, so arviz.plot_ppc pairs them
         observed_data={
-            "beta_obs": np.array([t.beta for t in taps]),
-            "f_hz_obs": np.array([t.f_hz for t in taps]),
-            "y_obs": y,
+            "tap_beta": np.array([t.beta for t in taps]),
+            "tap_f_hz": np.array([t.f_hz for t in taps]),
         },
         constant_data={
+            "y": y,
             "y_cov": np.array([t.cov for t in taps]),
             "tensed": np.array([0] * len(est_r) + [1] * len(est_t)),
         },
@@ -454,11 +455,9 @@ def _fit(est_r, est_t, model, prior, config, gen, mode3=True):
         },
         dims={
             "taps": ["tap"],
-            "beta_rep": ["tap"],
-            "f_hz_rep": ["tap"],
-            "beta_obs": ["tap"],
-            "f_hz_obs": ["tap"],
-            "y_obs": ["tap", "coord"],
+            "tap_beta": ["tap"],
+            "tap_f_hz": ["tap"],
+            "y": ["tap", "coord"],
             "y_cov": ["tap", "coord", "coord2"],
             "tensed": ["tap"],
         },

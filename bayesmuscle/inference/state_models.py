@@ -619,6 +619,6 @@ def _predictive(samples: NDArray, spec: _Spec, gen: np.random.Generator) -> dict
         _, _, b, f = _to_physical(mu_n[:, None] + e[..., 0] / gg, mu_w[:, None] + e[..., 1] / gg)
         reps_b.append(b)
         reps_f.append(f)
-    out["beta_rep"] = np.concatenate(reps_b, axis=1).reshape(*shape, -1)
-    out["f_hz_rep"] = np.concatenate(reps_f, axis=1).reshape(*shape, -1)
+    out["tap_beta"] = np.concatenate(reps_b, axis=1).reshape(*shape, -1)
+    out["tap_f_hz"] = np.concatenate(reps_f, axis=1).reshape(*shape, -1)
     return out

@@ -91,8 +91,11 @@ class StateResult(NamedTuple):
         ``r_alpha``, ``beta_0``, ``beta``, ``f0_hz``, ``f_hz`` [Hz], ``n_0``, ``n``,
         ``omega_0``, ``omega`` [rad/s], tap scatter ``sigma_*``), ``sample_stats``,
         ``log_likelihood`` (``taps``, one value per tap, for LOO),
-        ``posterior_predictive`` (a new tap's ``beta``/``f`` per state and each tap's
-        replicate), ``observed_data`` (per-tap stage-1 estimates).
+        ``posterior_predictive`` (a new tap's ``beta_new_*``/``f_hz_new_*`` per state,
+        and each tap's replicate ``tap_beta``, ``tap_f_hz`` [Hz]), ``observed_data``
+        (each tap's stage-1 ``tap_beta``, ``tap_f_hz``: the same names, so that
+        ``arviz.plot_ppc`` pairs them), ``constant_data`` (the stage-1 means ``y`` and
+        covariances ``y_cov`` in (ln n, ln omega_n), and ``tensed``).
     summaries : dict of str to Summary
         Posterior summaries of the main quantities.
     diagnostics : Diagnostics

@@ -175,6 +175,22 @@ def test_single_condition(paper_muscle):
     assert res.to_dict()["n_taps"] == len(est_r)
 
 
+def test_arviz_tools_work_on_the_result(joint_result):
+    import arviz as az
+    import matplotlib.pyplot as plt
+
+    idata = joint_result.idata
+    # one chain per independent ensemble, walkers folded into draws
+    assert idata.posterior.sizes["chain"] < 10 <= idata.posterior.sizes["draw"]
+    assert idata.posterior["f_hz"].attrs.get("units") == "Hz"
+    summary = az.summary(idata, var_names=["Pi_T", "Pi_d"])
+    assert set(summary.index) == {"Pi_T", "Pi_d"}
+    assert set(idata.observed_data.data_vars) <= set(idata.posterior_predictive.data_vars)
+    axes = az.plot_ppc(idata, num_pp_samples=20, random_seed=0)
+    assert np.size(axes) == 2  # tap_beta and tap_f_hz
+    plt.close("all")
+
+
 def test_plot(paper_muscle, joint_result):
     _, scan, *_ = paper_muscle
     fig = plot_state(joint_result, scan.relaxed, scan.tensed)

@@ -107,7 +107,7 @@ def test_recovers_the_simulated_state(paper_muscle, joint_result):
 
 
 def test_loo_compares_the_three_models(joint_result):
-    assert set(joint_result.loo) == {"joint", "shared", "decrement"}
+    assert set(joint_result.loo) == {"joint", "shared", "decrement", "sls"}
     # the paper's model is true here: the restricted model is not worse by more than noise
     assert joint_result.loo["shared"] > joint_result.loo["joint"] - 2.0
 
@@ -173,6 +173,22 @@ def test_single_condition(paper_muscle):
     s = res.summaries
     assert s["Pi_d"].hdi_low < state.Pi_d < s["Pi_d"].hdi_high
     assert res.to_dict()["n_taps"] == len(est_r)
+
+
+def test_arviz_tools_work_on_the_result(joint_result):
+    import arviz as az
+    import matplotlib.pyplot as plt
+
+    idata = joint_result.idata
+    # one chain per independent ensemble, walkers folded into draws
+    assert idata.posterior.sizes["chain"] < 10 <= idata.posterior.sizes["draw"]
+    assert idata.posterior["f_hz"].attrs.get("units") == "Hz"
+    summary = az.summary(idata, var_names=["Pi_T", "Pi_d"])
+    assert set(summary.index) == {"Pi_T", "Pi_d"}
+    assert set(idata.observed_data.data_vars) <= set(idata.posterior_predictive.data_vars)
+    axes = az.plot_ppc(idata, num_pp_samples=20, random_seed=0)
+    assert np.size(axes) == 2  # tap_beta and tap_f_hz
+    plt.close("all")
 
 
 def test_plot(paper_muscle, joint_result):

@@ -142,6 +142,11 @@ def _add_db(p: argparse.ArgumentParser) -> None:
     p.add_argument("--db", required=True, metavar="PATH", help="the store (an SQLite file)")
 
 
+def _add_model_filter(p: argparse.ArgumentParser, help_text: str) -> None:
+    """``--model``: which stored analyses a query uses (default: as ``help_text`` says)."""
+    p.add_argument("--model", choices=MODELS, default=None, metavar="MODEL", help=help_text)
+
+
 def _add_source(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument(
         "--source",
@@ -364,12 +369,8 @@ def _register_history(dbsub: argparse._SubParsersAction) -> None:
     )
     _add_db(p)
     _add_muscle(p)
-    p.add_argument(
-        "--model",
-        choices=MODELS,
-        default=None,
-        metavar="MODEL",
-        help="use the analyses of this model, %(choices)s (default: the latest of each session)",
+    _add_model_filter(
+        p, "use the analyses of this model, %(choices)s (default: the latest of each session)"
     )
     _add_source(p, "only")
     p.add_argument(
@@ -541,12 +542,8 @@ def _register_compare(dbsub: argparse._SubParsersAction) -> None:
         help="compare the sessions' posteriors as they are (within-session uncertainty "
         "only, no between-session variance)",
     )
-    p.add_argument(
-        "--model",
-        choices=MODELS,
-        default=None,
-        metavar="MODEL",
-        help="compare analyses of this model, %(choices)s (default: that of A's latest analysis)",
+    _add_model_filter(
+        p, "compare analyses of this model, %(choices)s (default: that of A's latest analysis)"
     )
     _add_source(p, "compare")
     add_seed(p)
@@ -668,13 +665,7 @@ def _register_fatigue(dbsub: argparse._SubParsersAction) -> None:
         help="effort (0..1) from each analysed session until the next, in session order",
     )
     p.add_argument("--endurance", metavar="ENDURANCE.csv", help="fresh holds to failure")
-    p.add_argument(
-        "--model",
-        choices=MODELS,
-        default=None,
-        metavar="MODEL",
-        help="analyses of this model: %(choices)s",
-    )
+    _add_model_filter(p, "analyses of this model: %(choices)s")
     _add_source(p, "use only")
     p.add_argument("--plot", default=None, metavar="OUT.png", help="draw the fit")
     add_seed(p)

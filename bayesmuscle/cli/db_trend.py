@@ -40,7 +40,7 @@ TREND_QUANTITIES = ("Pi_T", "F_hz", "S_n_per_m")
 
 def register(dbsub: argparse._SubParsersAction) -> None:
     """Add ``db trend`` (called by :func:`bayesmuscle.cli.db.register`)."""
-    from .db import MODELS, _add_db, _add_muscle, _add_parser, _add_source
+    from .db import _add_db, _add_model_filter, _add_muscle, _add_parser, _add_source
 
     p = _add_parser(
         dbsub,
@@ -75,13 +75,7 @@ def register(dbsub: argparse._SubParsersAction) -> None:
         metavar="T",
         help="relative deviation counted as back at baseline (default 0.02 = 2 %%)",
     )
-    p.add_argument(
-        "--model",
-        choices=MODELS,
-        default=None,
-        metavar="MODEL",
-        help="analyses of this model: %(choices)s",
-    )
+    _add_model_filter(p, "analyses of this model: %(choices)s")
     _add_source(p, "use only")
     p.add_argument("--plot", default=None, metavar="OUT.png", help="draw the trend")
     add_json(p)

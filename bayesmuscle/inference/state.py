@@ -86,7 +86,7 @@ from .state_models import (
 from .state_plot import plot_state
 from .state_result import (
     _SINGLE_VARS,
-    _SUMMARY_VARS,
+    SUMMARY_VARS,
     StateResult,
     TapUse,
     load_state_result,
@@ -314,7 +314,7 @@ def analyze_state(
     loo = {m: elpd[m] for m in FIT_MODELS} if compare else None
     if loo is not None:
         idata.posterior.attrs["loo"] = json.dumps(loo)
-    summaries = {v: summarize(idata.posterior[v].values) for v in _SUMMARY_VARS}
+    summaries = {v: summarize(idata.posterior[v].values) for v in SUMMARY_VARS}
     p, k = _tap_checks(idata, spec, samples, loos.get(chosen))
     used3 = set((spec.taps[0][0].size + spec.mode3_idx).tolist())
     taps = []

@@ -230,7 +230,8 @@ class StateResult(NamedTuple):
         }
 
 
-_SUMMARY_VARS = (
+#: The posterior variables a two-state result summarizes.
+SUMMARY_VARS = (
     "Pi_d",
     "Pi_T",
     "Pi_T_decrement",
@@ -307,7 +308,7 @@ def load_state_result(path: str | os.PathLike[str]) -> StateResult:
         raise InputError(str(path), "is not a muscle-state result", "give a file from --save")
     idata.posterior = rename_variables(idata.posterior)  # files written before the vocabulary
     est = json.loads(attrs["tap_estimates"])
-    names = _SINGLE_VARS if attrs["model"] == "single" else _SUMMARY_VARS
+    names = _SINGLE_VARS if attrs["model"] == "single" else SUMMARY_VARS
     summaries = {v: summarize(idata.posterior[v].values) for v in names}
     loo = json.loads(attrs["loo"]) if "loo" in attrs else None
     seed = int(attrs.get("seed", -1))

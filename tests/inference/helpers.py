@@ -8,27 +8,13 @@ import numpy as np
 
 from bayesmuscle.inference.sampling import Diagnostics, arviz, summarize
 from bayesmuscle.inference.state import StateResult, TapEstimate
-
-#: The posterior variables a two-state result summarizes.
-STATE_VARS = (
-    "Pi_d",
-    "Pi_T",
-    "Pi_T_decrement",
-    "Pi_T_frequency",
-    "r_alpha",
-    "beta_0",
-    "beta",
-    "f0_hz",
-    "f_hz",
-    "n_0",
-    "n",
-)
+from bayesmuscle.inference.state_result import SUMMARY_VARS
 
 
 def small_state_result(seed: int = 0) -> StateResult:
     """A two-state result with random draws (2 chains x 20 draws) and one tap per state."""
     gen = np.random.default_rng(seed)
-    post = {k: 1.0 + 0.1 * gen.standard_normal((2, 20)) for k in STATE_VARS}
+    post = {k: 1.0 + 0.1 * gen.standard_normal((2, 20)) for k in SUMMARY_VARS}
     diag = Diagnostics(40.0, 40.0, 1.0, 2.0, 20, True)
     idata = arviz().from_dict(posterior=post)
     idata.posterior.attrs.update(

@@ -14,22 +14,9 @@ from bayesmuscle.inference.state import (
     StateResult,
     TapEstimate,
 )
+from bayesmuscle.inference.state_result import SUMMARY_VARS
 from bayesmuscle.model import MuscleState
 from bayesmuscle.simulate import save_multiscan, simulate_muscle
-
-_FAKE_VARS = (
-    "Pi_d",
-    "Pi_T",
-    "Pi_T_decrement",
-    "Pi_T_frequency",
-    "r_alpha",
-    "beta_0",
-    "beta",
-    "f0_hz",
-    "f_hz",
-    "n_0",
-    "n",
-)
 
 
 def fake_analyze(relaxed, tensed, *, model="joint", config=None, rng=None) -> StateResult:
@@ -38,7 +25,7 @@ def fake_analyze(relaxed, tensed, *, model="joint", config=None, rng=None) -> St
     gen = np.random.default_rng(rng)
     peak_r = float(np.mean([np.max(np.abs(r.acceleration_m_s2)) for r in relaxed]))
     peak_t = float(np.mean([np.max(np.abs(r.acceleration_m_s2)) for r in tensed]))
-    loc = dict.fromkeys(_FAKE_VARS, 1.0) | {"Pi_d": 0.1 + 1e-3 * peak_r, "Pi_T": 1e-2 * peak_t}
+    loc = dict.fromkeys(SUMMARY_VARS, 1.0) | {"Pi_d": 0.1 + 1e-3 * peak_r, "Pi_T": 1e-2 * peak_t}
     post = {k: v * (1 + 0.02 * gen.standard_normal((4, 50))) for k, v in loc.items()}
     diag = Diagnostics(500.0, 500.0, 1.0, 2.0, 50, True)
     idata = az.from_dict(posterior=post)
